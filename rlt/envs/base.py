@@ -1,0 +1,348 @@
+"""`BimanualEnv`: the Gymnasium environment every task subclasses.
+
+Action (14-D, per step at 50 Hz), for each arm in the order left, right:
+    [dx, dy, dz, rx, ry, rz, grip] in [-1, 1]
+    - dx..dz: end-effector translation, scaled by `max_dpos` metres per step,
+    - rx..rz: end-effector rotation (world-frame axis-angle), scaled by `max_drot` rad/step,
+    - grip:   > 0 closes the gripper (grasps an object between the fingers), <= 0 opens it.
+Actions outside [-1, 1] are clipped; NaN or inf raise `ValueError` naming the offending entries.
+
+The delta is applied to the *measured* hand pose (the mocap target never leads the hand by
+more than one step's delta), so the push force on a fixture is bounded and proportional to
+the commanded step. Observation: three RGB cameras (`base`, `left_wrist`, `right_wrist`) and
+a 28-D proprio vector (per arm: position 3, quaternion 4, gripper opening 1, linear velocity 3,
+angular velocity 3).
+
+Each episode runs in one of two settings (Sec. V-A of the paper):
+    "critical": reset to just before the critical phase, slightly randomized;
+    "full":     reset from the home pose; the policy must grasp and transport first.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from dataclasses import dataclass  # noqa: E402
+from typing import Any  # noqa: E402
+
+import gymnasium as gym  # noqa: E402
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from rlt.envs import scene  # noqa: E402
+from rlt.envs.geometry import quat_mul, axis_angle_to_quat, quat_conj, quat_rotate  # noqa: E402
+
+ACTION_DIM = 14
+ARM_ACTION_DIM = 7
+PROPRIO_DIM = 28
+CAMERAS = ("base", "left_wrist", "right_wrist")
+SETTINGS = ("critical", "full")
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Knobs shared by all tasks."""
+
+    image_size: int = 64  # square RGB images from each camera
+    render: bool = True  # False: observations carry no images (teleop statistics, tests)
+    max_dpos: float = 0.004  # metres per control step at |a| = 1 (0.2 m/s)
+    max_drot: float = 0.04  # radians per control step at |a| = 1 (2 rad/s)
+    critical_time_limit: float = 12.0  # seconds, critical-phase setting
+    full_time_limit: float = 30.0  # seconds, full-task setting
+
+    def __post_init__(self):
+        if self.image_size < 16 or self.image_size > 512:
+            raise ValueError(f"image_size must be in [16, 512], got {self.image_size}")
+        for k in ("max_dpos", "max_drot", "critical_time_limit", "full_time_limit"):
+            if getattr(self, k) <= 0:
+                raise ValueError(f"{k} must be > 0, got {getattr(self, k)}")
+
+
+@dataclass(frozen=True)
+class Graspable:
+    """An object a hand may grasp: its body, the hand's grasp weld, and a capture radius."""
+
+    body: str
+    side: str
+    radius: float = 0.012  # grasp site within this distance of the object's grasp site
+
+
+class BimanualEnv(gym.Env):
+    """Base class: scene, control, cameras, grasp welds. Tasks fill in the abstract hooks."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": scene.CONTROL_HZ}
+
+    # --- task hooks -------------------------------------------------------------------
+    task_name: str = "base"
+    instruction: str = ""
+    graspables: tuple[Graspable, ...] = ()
+
+    def task_xml(self) -> scene.TaskXml:
+        raise NotImplementedError
+
+    def _reset_task(self, setting: str, rng: np.random.Generator) -> None:
+        """Place objects/hands for `setting`; called after mj_resetData."""
+        raise NotImplementedError
+
+    def is_success(self) -> bool:
+        raise NotImplementedError
+
+    def in_critical_phase(self) -> bool:
+        """True once the state is where an operator would hand control to RL."""
+        raise NotImplementedError
+
+    def is_failure(self) -> bool:
+        """An unrecoverable state (dropped object, broken part, hand under the table...)."""
+        return bool(np.any(self.data.xpos[self._hand_ids, 2] < scene.TABLE_HEIGHT - 0.005))
+
+    def task_state(self) -> dict[str, float]:
+        """Privileged scalars for the teleoperator and for logging."""
+        return {}
+
+    # --- construction -------------------------------------------------------------------
+    def __init__(self, setting: str = "critical", config: EnvConfig | None = None, **overrides):
+        if setting not in SETTINGS:
+            raise ValueError(f"setting must be one of {SETTINGS}, got {setting!r}")
+        self.config = config or EnvConfig(**overrides)
+        self.setting = setting
+        self.model = mujoco.MjModel.from_xml_string(
+            scene.build_scene_xml(self.task_xml(), self.config.image_size, self.task_name)
+        )
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self._hand_ids = np.array([m.body(f"{s}_hand").id for s in scene.HAND_SIDES])
+        self._target_mocap = np.array([m.body_mocapid[m.body(f"{s}_target").id] for s in scene.HAND_SIDES])
+        self._grasp_site = np.array([m.site(f"{s}_grasp").id for s in scene.HAND_SIDES])
+        self._finger_act = np.array(
+            [[m.actuator(f"{s}_finger_{f}").id for f in "ab"] for s in scene.HAND_SIDES]
+        )
+        self._finger_qpos = np.array(
+            [[m.jnt_qposadr[m.joint(f"{s}_finger_{f}").id] for f in "ab"] for s in scene.HAND_SIDES]
+        )
+        self._grasp_eq = {}
+        for g in self.graspables:
+            self._grasp_eq[g.body] = m.equality(f"{g.body}_grasp").id
+        self._renderer = None
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
+        spaces = {"proprio": gym.spaces.Box(-np.inf, np.inf, (PROPRIO_DIM,), np.float32)}
+        if self.config.render:
+            n = self.config.image_size
+            for cam in CAMERAS:
+                spaces[cam] = gym.spaces.Box(0, 255, (n, n, 3), np.uint8)
+        self.observation_space = gym.spaces.Dict(spaces)
+        self.np_random_task = np.random.default_rng(0)
+        self.step_count = 0
+        self.critical_latched = False
+
+    # --- gym API --------------------------------------------------------------------------
+    @property
+    def dt(self) -> float:
+        return 1.0 / scene.CONTROL_HZ
+
+    @property
+    def time_limit_steps(self) -> int:
+        limit = self.config.critical_time_limit if self.setting == "critical" else self.config.full_time_limit
+        return int(round(limit * scene.CONTROL_HZ))
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        setting = options.get("setting", self.setting)
+        if setting not in SETTINGS:
+            raise ValueError(f"options['setting'] must be one of {SETTINGS}, got {setting!r}")
+        self.setting = setting
+        # The task's own RNG is its only randomness (same seed -> same episode).
+        self.np_random_task = np.random.default_rng(seed if seed is not None else self.np_random.integers(2**31))
+        mujoco.mj_resetData(self.model, self.data)
+        for eq in self._grasp_eq.values():
+            self.data.eq_active[eq] = 0
+        self._reset_task(setting, self.np_random_task)
+        mujoco.mj_forward(self.model, self.data)
+        self._sync_targets_to_hands()
+        self.step_count = 0
+        self.critical_latched = self.in_critical_phase()
+        return self._observation(), self._info()
+
+    def step(self, action):
+        action = self._check_action(action)
+        self._apply_action(action)
+        for _ in range(scene.N_SUBSTEPS):
+            mujoco.mj_step(self.model, self.data)
+        self.step_count += 1
+        if not self.critical_latched and self.in_critical_phase():
+            self.critical_latched = True
+        success = self.is_success()
+        failure = (not success) and self.is_failure()
+        if not np.all(np.isfinite(self.data.qpos)):
+            raise FloatingPointError(f"{self.task_name}: simulation state became non-finite at step {self.step_count}")
+        truncated = (not success and not failure) and self.step_count >= self.time_limit_steps
+        reward = 1.0 if success else 0.0
+        return self._observation(), reward, success or failure, truncated, self._info(success, failure)
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # --- control --------------------------------------------------------------------------
+    def _check_action(self, action) -> np.ndarray:
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (ACTION_DIM,):
+            raise ValueError(f"action must have shape ({ACTION_DIM},), got {a.shape}")
+        bad = ~np.isfinite(a)
+        if bad.any():
+            raise ValueError(f"action has non-finite entries at indices {np.flatnonzero(bad).tolist()}: {a[bad]}")
+        return np.clip(a, -1.0, 1.0)
+
+    def _apply_action(self, a: np.ndarray) -> None:
+        for i, side in enumerate(scene.HAND_SIDES):
+            arm = a[i * ARM_ACTION_DIM : (i + 1) * ARM_ACTION_DIM]
+            hid = self._hand_ids[i]
+            pos = self.data.xpos[hid].copy()
+            quat = self.data.xquat[hid].copy()
+            mid = self._target_mocap[i]
+            self.data.mocap_pos[mid] = pos + arm[:3] * self.config.max_dpos
+            dq = axis_angle_to_quat(arm[3:6] * self.config.max_drot)
+            self.data.mocap_quat[mid] = quat_mul(dq, quat)
+            closing = arm[6] > 0.0
+            self.data.ctrl[self._finger_act[i]] = self._finger_closed_width(side) if closing else scene.FINGER_OPEN
+            self._update_grasp(side, i, closing)
+
+    def _finger_closed_width(self, side: str) -> float:
+        """Finger opening when closed: the held object's half-width, else fully shut."""
+        for g in self.graspables:
+            if g.side == side and self.data.eq_active[self._grasp_eq[g.body]]:
+                return self.grasp_width(g.body)
+        return 0.0
+
+    def grasp_width(self, body: str) -> float:
+        """Per-finger opening when holding `body` (visual only: fingers do not collide)."""
+        return 0.006
+
+    def _update_grasp(self, side: str, i: int, closing: bool) -> None:
+        for g in self.graspables:
+            if g.side != side:
+                continue
+            eq = self._grasp_eq[g.body]
+            if closing and not self.data.eq_active[eq]:
+                if self._grasp_distance(g) < g.radius:
+                    self.attach(g.body)
+            elif not closing and self.data.eq_active[eq]:
+                self.data.eq_active[eq] = 0
+
+    def _grasp_distance(self, g: Graspable) -> float:
+        site = self.data.site_xpos[self._grasp_site[scene.HAND_SIDES.index(g.side)]]
+        obj_site = self.data.site_xpos[self.model.site(f"{g.body}_grasp").id]
+        return float(np.linalg.norm(site - obj_site))
+
+    def attach(self, body: str, rel_pos=None, rel_quat=None) -> None:
+        """Weld `body` to its hand at the current relative pose (or a given one).
+
+        The weld holds body2 (the object) at `rel_pos`, `rel_quat` in body1's (the hand's) frame.
+        """
+        g = next(g for g in self.graspables if g.body == body)
+        eq = self._grasp_eq[body]
+        hid = self._hand_ids[scene.HAND_SIDES.index(g.side)]
+        bid = self.model.body(body).id
+        if rel_pos is None:
+            hq_inv = quat_conj(self.data.xquat[hid])
+            rel_pos = quat_rotate(hq_inv, self.data.xpos[bid] - self.data.xpos[hid])
+            rel_quat = quat_mul(hq_inv, self.data.xquat[bid])
+        self.model.eq_data[eq, 0:3] = 0.0
+        self.model.eq_data[eq, 3:6] = rel_pos
+        self.model.eq_data[eq, 6:10] = rel_quat
+        self.model.eq_data[eq, 10] = 1.0
+        self.data.eq_active[eq] = 1
+
+    def is_grasped(self, body: str) -> bool:
+        return bool(self.data.eq_active[self._grasp_eq[body]])
+
+    def _sync_targets_to_hands(self) -> None:
+        for i in range(len(scene.HAND_SIDES)):
+            self.data.mocap_pos[self._target_mocap[i]] = self.data.xpos[self._hand_ids[i]]
+            self.data.mocap_quat[self._target_mocap[i]] = self.data.xquat[self._hand_ids[i]]
+
+    # --- helpers for tasks ----------------------------------------------------------------
+    def set_hand_pose(self, side: str, pos, quat=(1.0, 0.0, 0.0, 0.0)) -> None:
+        """Place a hand (and its mocap target) at a pose; used by resets."""
+        jid = self.model.joint(f"{side}_hand_free").id
+        adr = self.model.jnt_qposadr[jid]
+        self.data.qpos[adr : adr + 3] = pos
+        self.data.qpos[adr + 3 : adr + 7] = np.asarray(quat) / np.linalg.norm(quat)
+        mid = self._target_mocap[scene.HAND_SIDES.index(side)]
+        self.data.mocap_pos[mid] = pos
+        self.data.mocap_quat[mid] = quat
+
+    def set_free_body_pose(self, body: str, pos, quat=(1.0, 0.0, 0.0, 0.0)) -> None:
+        bid = self.model.body(body).id
+        jid = self.model.body_jntadr[bid]
+        adr = self.model.jnt_qposadr[jid]
+        self.data.qpos[adr : adr + 3] = pos
+        self.data.qpos[adr + 3 : adr + 7] = np.asarray(quat) / np.linalg.norm(quat)
+
+    def place_in_hand(self, body: str, rel_pos, rel_quat=(1.0, 0.0, 0.0, 0.0)) -> None:
+        """Put `body` at a pose relative to its hand and weld it there (critical-phase resets)."""
+        g = next(g for g in self.graspables if g.body == body)
+        hid = self._hand_ids[scene.HAND_SIDES.index(g.side)]
+        mujoco.mj_kinematics(self.model, self.data)
+        hpos, hquat = self.data.xpos[hid].copy(), self.data.xquat[hid].copy()
+        rel_quat = np.asarray(rel_quat, dtype=float) / np.linalg.norm(rel_quat)
+        self.set_free_body_pose(body, hpos + quat_rotate(hquat, rel_pos), quat_mul(hquat, rel_quat))
+        self.attach(body, np.asarray(rel_pos, dtype=float), rel_quat)
+        self.data.qpos[self._finger_qpos[scene.HAND_SIDES.index(g.side)]] = self.grasp_width(body)
+
+    def hand_pose(self, side: str) -> tuple[np.ndarray, np.ndarray]:
+        hid = self._hand_ids[scene.HAND_SIDES.index(side)]
+        return self.data.xpos[hid].copy(), self.data.xquat[hid].copy()
+
+    def site_pos(self, name: str) -> np.ndarray:
+        return self.data.site_xpos[self.model.site(name).id].copy()
+
+    def body_pos(self, name: str) -> np.ndarray:
+        return self.data.xpos[self.model.body(name).id].copy()
+
+    def body_quat(self, name: str) -> np.ndarray:
+        return self.data.xquat[self.model.body(name).id].copy()
+
+    # --- observation ------------------------------------------------------------------------
+    def proprio(self) -> np.ndarray:
+        out = []
+        vel = np.zeros(6)
+        for i in range(len(scene.HAND_SIDES)):
+            hid = self._hand_ids[i]
+            mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_BODY, hid, vel, 0)
+            grip = self.data.qpos[self._finger_qpos[i]].mean() / scene.FINGER_OPEN
+            out += [self.data.xpos[hid], self.data.xquat[hid], [grip], vel[3:], vel[:3]]
+        return np.concatenate(out).astype(np.float32)
+
+    def render_cameras(self) -> dict[str, np.ndarray]:
+        if self._renderer is None:
+            n = self.config.image_size
+            self._renderer = mujoco.Renderer(self.model, n, n)
+        frames = {}
+        for cam in CAMERAS:
+            self._renderer.update_scene(self.data, camera=cam)
+            frames[cam] = self._renderer.render().copy()
+        return frames
+
+    def render(self):
+        return self.render_cameras()["base"]
+
+    def _observation(self) -> dict[str, np.ndarray]:
+        obs = {"proprio": self.proprio()}
+        if self.config.render:
+            obs.update(self.render_cameras())
+        return obs
+
+    def _info(self, success: bool | None = None, failure: bool | None = None) -> dict[str, Any]:
+        return {
+            "success": self.is_success() if success is None else success,
+            "failure": self.is_failure() if failure is None else failure,
+            "critical_phase": self.critical_latched,
+            "setting": self.setting,
+            "step": self.step_count,
+            "time": self.step_count * self.dt,
+            "task_state": self.task_state(),
+        }

@@ -1,0 +1,141 @@
+"""The shared bimanual scene: a table, two compliant parallel-jaw hands and three cameras.
+
+Each task adds its own bodies to this scene (`build_scene_xml`). The hands are free bodies
+welded to mocap targets: the weld is a stiff spring, so a hand pushing on a rigid fixture
+yields instead of tunnelling, and the contact force grows with how far the target leads
+the hand (see `BimanualEnv._apply_action`). That is what makes a hesitant push weak and a
+decisive push strong, as on a real compliant robot.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+# Physics: 2 ms steps, 10 substeps per 50 Hz control step.
+TIMESTEP = 0.002
+CONTROL_HZ = 50
+N_SUBSTEPS = int(round(1.0 / (CONTROL_HZ * TIMESTEP)))
+
+TABLE_HEIGHT = 0.0  # the table top is the z=0 plane
+HAND_SIDES = ("left", "right")
+
+# Where each hand starts in the full-task reset ("home").
+HOME_POS = {"left": (-0.18, 0.0, 0.25), "right": (0.18, 0.0, 0.25)}
+
+# Finger travel (m, per finger) from closed (0) to open.
+FINGER_OPEN = 0.025
+
+# Contact parameters for precision fits (DESIGN.md, measured with MuJoCo 4.0.1):
+# stiff solref ~2x timestep, hard solimp, zero margin. Used by the "precise" default class.
+PRECISE_SOLREF = "0.004 1"
+PRECISE_SOLIMP = "0.95 0.99 0.0005"
+
+# Contact bits: static fixtures and graspable objects collide with each other;
+# hands never collide (their grasp is a weld, see BimanualEnv).
+FIXTURE_BITS = 1
+OBJECT_BITS = 2
+
+
+@dataclass(frozen=True)
+class TaskXml:
+    """MJCF fragments a task adds to the shared scene."""
+
+    worldbody: str = ""
+    equality: str = ""
+    contact: str = ""
+    asset: str = ""
+    default: str = ""
+    sensor: str = ""
+
+
+def _hand_xml(side: str) -> str:
+    x, y, z = HOME_POS[side]
+    # The hand's -z axis points from the palm to the fingertips; the grasp site sits
+    # between the fingertips. The wrist camera looks down the gripper, tilted inward.
+    return f"""
+    <body name="{side}_hand" pos="{x} {y} {z}" gravcomp="1">
+      <freejoint name="{side}_hand_free"/>
+      <inertial pos="0 0 0" mass="0.6" diaginertia="0.002 0.002 0.002"/>
+      <geom name="{side}_palm" type="box" size="0.035 0.012 0.012" class="hand"/>
+      <geom name="{side}_wrist_link" type="cylinder" size="0.015 0.03" pos="0 0 0.04" class="hand"/>
+      <site name="{side}_grasp" pos="0 0 -0.05" size="0.004" rgba="1 0 0 0.3" group="3"/>
+      <camera name="{side}_wrist" pos="0 -0.045 -0.02" xyaxes="1 0 0 0 0.84 0.54" fovy="75"/>
+      <body name="{side}_finger_a" pos="0.004 0 -0.03" gravcomp="1">
+        <joint name="{side}_finger_a" type="slide" axis="1 0 0" range="0 {FINGER_OPEN}" damping="5" armature="0.01"/>
+        <geom type="box" size="0.004 0.01 0.022" class="hand" rgba="0.25 0.25 0.3 1"/>
+      </body>
+      <body name="{side}_finger_b" pos="-0.004 0 -0.03" gravcomp="1">
+        <joint name="{side}_finger_b" type="slide" axis="-1 0 0" range="0 {FINGER_OPEN}" damping="5" armature="0.01"/>
+        <geom type="box" size="0.004 0.01 0.022" class="hand" rgba="0.25 0.25 0.3 1"/>
+      </body>
+    </body>
+    <body name="{side}_target" mocap="true" pos="{x} {y} {z}">
+      <geom type="sphere" size="0.003" contype="0" conaffinity="0" rgba="0 1 0 0.2" group="3"/>
+    </body>"""
+
+
+def build_scene_xml(task: TaskXml, image_size: int = 64, name: str = "rlt") -> str:
+    """Return the full MJCF of the bimanual scene with the task's fragments merged in.
+
+    The offscreen buffer is sized to the camera image and shadows/multisampling are off:
+    three 64x64 frames then render in ~1 ms on llvmpipe instead of ~100 ms.
+    """
+    hands = "".join(_hand_xml(s) for s in HAND_SIDES)
+    welds = "".join(
+        f'<weld name="{s}_drive" body1="{s}_target" body2="{s}_hand" solref="0.01 1" solimp="0.9 0.95 0.001"/>'
+        for s in HAND_SIDES
+    )
+    actuators = "".join(
+        f'<position name="{s}_finger_{f}" joint="{s}_finger_{f}" kp="300" ctrlrange="0 {FINGER_OPEN}"/>'
+        for s in HAND_SIDES
+        for f in ("a", "b")
+    )
+    return f"""<mujoco model="{name}">
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="{TIMESTEP}" cone="pyramidal" integrator="implicitfast" noslip_iterations="0"/>
+  <visual>
+    <global offwidth="{image_size}" offheight="{image_size}"/>
+    <quality shadowsize="0" offsamples="0"/>
+    <headlight ambient="0.5 0.5 0.5" diffuse="0.5 0.5 0.5" specular="0 0 0"/>
+  </visual>
+  <asset>
+    <texture name="grid" type="2d" builtin="checker" width="64" height="64" rgb1="0.55 0.5 0.45" rgb2="0.5 0.45 0.4"/>
+    <material name="table" texture="grid" texrepeat="8 8"/>
+    {task.asset}
+  </asset>
+  <default>
+    <default class="hand">
+      <geom contype="0" conaffinity="0" rgba="0.35 0.35 0.4 1"/>
+    </default>
+    <default class="precise">
+      <geom solref="{PRECISE_SOLREF}" solimp="{PRECISE_SOLIMP}" margin="0" friction="0.6 0.005 0.0001"/>
+    </default>
+    <default class="fixture">
+      <geom contype="{FIXTURE_BITS}" conaffinity="{OBJECT_BITS}" solref="{PRECISE_SOLREF}" solimp="{PRECISE_SOLIMP}" margin="0" friction="0.6 0.005 0.0001"/>
+    </default>
+    <default class="object">
+      <geom contype="{OBJECT_BITS}" conaffinity="{FIXTURE_BITS | OBJECT_BITS}" solref="{PRECISE_SOLREF}" solimp="{PRECISE_SOLIMP}" margin="0" friction="0.6 0.005 0.0001"/>
+    </default>
+    {task.default}
+  </default>
+  <worldbody>
+    <light pos="0 -0.3 1.2" dir="0 0.2 -1" castshadow="false"/>
+    <geom name="table" type="box" size="0.6 0.4 0.02" pos="0 0 -0.02" material="table" class="fixture"/>
+    <camera name="base" pos="0 -0.38 0.36" xyaxes="1 0 0 0 0.62 0.78" fovy="50"/>
+    {hands}
+    {task.worldbody}
+  </worldbody>
+  <equality>
+    {welds}
+    {task.equality}
+  </equality>
+  <contact>
+    {task.contact}
+  </contact>
+  <actuator>
+    {actuators}
+  </actuator>
+  <sensor>
+    {task.sensor}
+  </sensor>
+</mujoco>"""

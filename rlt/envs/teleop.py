@@ -1,0 +1,178 @@
+"""The simulated teleoperator: a scripted expert that behaves like a human at the controls.
+
+It reads privileged simulator state (a human sees the scene) and is *reactive*: every step it
+decides from the current state what to do, so it can take over from any state mid-episode
+(the intervention source of online RL, Sec. IV "Rollout") as well as record demonstrations.
+
+Human-like imperfections, all configurable in `TeleopConfig` and measured per episode:
+- noise: white noise plus a slowly drifting bias on the commanded deltas;
+- slowness near contact: inside the critical phase it moves at `contact_speed` of its
+  free-space speed, and pauses now and then;
+- probing: when it reaches the contact point it sometimes retreats a little, readjusts and
+  approaches again (`probe_prob`, up to `max_probes` per episode); each retreat is counted.
+Task subclasses implement `arm_commands` (what each arm should do now) and use the helpers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from rlt.envs.base import ARM_ACTION_DIM, BimanualEnv
+from rlt.envs.geometry import rotation_error
+from rlt.envs.scene import HAND_SIDES
+
+
+@dataclass(frozen=True)
+class TeleopConfig:
+    """How human-like (noisy, slow, hesitant) the scripted operator is."""
+
+    free_speed: float = 0.8  # fraction of the max per-step delta in free space
+    contact_speed: float = 0.2  # fraction of the max delta once in the critical phase
+    noise_std: float = 0.08  # white noise on normalized actions
+    bias_std: float = 0.05  # stationary std of the drifting (OU) bias
+    bias_tau: float = 0.5  # seconds: correlation time of the bias
+    probe_prob: float = 0.5  # chance of a retreat-and-readjust at each contact approach
+    max_probes: int = 3  # retreats per episode at most
+    probe_retreat: float = 0.012  # metres backed off on a retreat
+    pause_prob: float = 0.02  # per-step chance of a short pause in the critical phase
+    pause_steps: int = 10  # steps a pause lasts
+    gain: float = 1.0  # proportional gain (per-step fraction of the error closed)
+
+    def __post_init__(self):
+        for k in ("free_speed", "contact_speed", "probe_prob", "pause_prob"):
+            v = getattr(self, k)
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f"teleop.{k} must be in [0, 1], got {v}")
+        for k in ("noise_std", "bias_std", "probe_retreat", "bias_tau", "gain"):
+            if getattr(self, k) < 0:
+                raise ValueError(f"teleop.{k} must be >= 0, got {getattr(self, k)}")
+        if self.max_probes < 0 or self.pause_steps < 0:
+            raise ValueError("teleop.max_probes and teleop.pause_steps must be >= 0")
+
+
+@dataclass
+class ArmCommand:
+    """Desired end-effector pose of one arm; the teleoperator turns it into a bounded delta."""
+
+    pos: np.ndarray | None = None  # None: hold position
+    quat: np.ndarray | None = None  # None: hold orientation
+    grip: float = -1.0  # > 0 closed
+    speed: float | None = None  # fraction of the max delta; None: free or contact speed
+    contact: bool = False  # True: this motion makes contact (slow, may probe)
+
+
+@dataclass
+class TeleopStats:
+    retreats: int = 0
+    pauses: int = 0
+    steps: int = 0
+    critical_steps: int = 0
+    extra: dict = field(default_factory=dict)
+
+
+class Teleoperator:
+    """Base class. Subclasses implement `arm_commands(env) -> {side: ArmCommand}`."""
+
+    def __init__(self, env: BimanualEnv, config: TeleopConfig | None = None, seed: int = 0):
+        self.env = env
+        self.config = config or TeleopConfig()
+        self.rng = np.random.default_rng(seed)
+        self.reset(seed)
+
+    def reset(self, seed: int | None = None) -> None:
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+        self.bias = np.zeros(2 * ARM_ACTION_DIM)
+        self.stats = TeleopStats()
+        self.pause_left = 0
+        self.retreat_left = 0  # steps left in the current retreat
+        self.retreat_dir: dict[str, np.ndarray] = {}
+        self._probe_armed = True  # one probe decision per approach
+        self.task_reset()
+
+    def task_reset(self) -> None:
+        """Per-episode task-script state (subclasses)."""
+
+    def arm_commands(self, env: BimanualEnv) -> dict[str, ArmCommand]:
+        raise NotImplementedError
+
+    def contact_reached(self, env: BimanualEnv) -> bool:
+        """True at the moment the contact approach first touches (where a human may probe)."""
+        return False
+
+    # ----------------------------------------------------------------------------------------
+    def act(self, obs=None) -> np.ndarray:
+        """The operator's 14-D action for the env's current state."""
+        env, cfg = self.env, self.config
+        self.stats.steps += 1
+        critical = env.critical_latched
+        if critical:
+            self.stats.critical_steps += 1
+        cmds = self.arm_commands(env)
+        action = np.zeros(2 * ARM_ACTION_DIM)
+        contact = any(c.contact for c in cmds.values())
+        # Probing: at the contact point, sometimes back off along the approach and retry.
+        if contact and self.retreat_left == 0 and self._probe_armed and self.contact_reached(env):
+            self._probe_armed = False
+            if self.stats.retreats < cfg.max_probes and self.rng.random() < cfg.probe_prob:
+                self.stats.retreats += 1
+                self.retreat_left = int(self.rng.integers(8, 20))
+                self.retreat_dir = {}
+        if not contact:
+            self._probe_armed = True
+        if critical and self.pause_left == 0 and self.retreat_left == 0 and self.rng.random() < cfg.pause_prob:
+            self.stats.pauses += 1
+            self.pause_left = cfg.pause_steps
+        for i, side in enumerate(HAND_SIDES):
+            cmd = cmds.get(side, ArmCommand())
+            a = self._servo(env, side, cmd, critical)
+            if self.retreat_left > 0 and cmd.contact:
+                a[:3] = self._retreat_delta(env, side, cmd)
+            action[i * ARM_ACTION_DIM : (i + 1) * ARM_ACTION_DIM] = a
+        if self.retreat_left > 0:
+            self.retreat_left -= 1
+            if self.retreat_left == 0:
+                self._probe_armed = True
+        if self.pause_left > 0:
+            self.pause_left -= 1
+            for i in range(len(HAND_SIDES)):
+                action[i * ARM_ACTION_DIM : i * ARM_ACTION_DIM + 6] = 0.0
+        # Human noise: a drifting bias (OU process) plus white noise, on the motion dims only.
+        decay = np.exp(-env.dt / max(cfg.bias_tau, 1e-6))
+        self.bias = decay * self.bias + np.sqrt(1 - decay**2) * cfg.bias_std * self.rng.standard_normal(self.bias.shape)
+        noise = self.bias + cfg.noise_std * self.rng.standard_normal(self.bias.shape)
+        for i in range(len(HAND_SIDES)):
+            noise[i * ARM_ACTION_DIM + 6] = 0.0
+        return np.clip(action + noise, -1.0, 1.0).astype(np.float32)
+
+    def _servo(self, env: BimanualEnv, side: str, cmd: ArmCommand, critical: bool) -> np.ndarray:
+        """Proportional servo to the commanded pose with a speed limit, in normalized units."""
+        cfg = self.config
+        pos, quat = env.hand_pose(side)
+        speed = cmd.speed if cmd.speed is not None else (cfg.contact_speed if (critical or cmd.contact) else cfg.free_speed)
+        a = np.zeros(ARM_ACTION_DIM)
+        if cmd.pos is not None:
+            d = cfg.gain * (np.asarray(cmd.pos) - pos) / env.config.max_dpos
+            n = np.linalg.norm(d)
+            a[:3] = d if n <= speed else d / n * speed
+        if cmd.quat is not None:
+            r = cfg.gain * rotation_error(quat, cmd.quat) / env.config.max_drot
+            n = np.linalg.norm(r)
+            rot_speed = max(speed, 0.3)
+            a[3:6] = r if n <= rot_speed else r / n * rot_speed
+        a[6] = cmd.grip
+        return a
+
+    def _retreat_delta(self, env: BimanualEnv, side: str, cmd: ArmCommand) -> np.ndarray:
+        """Back off opposite to the approach direction, with a small lateral readjustment."""
+        if side not in self.retreat_dir:
+            pos, _ = env.hand_pose(side)
+            away = pos - np.asarray(cmd.pos) if cmd.pos is not None else np.array([0, 0, 1.0])
+            away = away / (np.linalg.norm(away) + 1e-9)
+            if np.linalg.norm(away) < 0.5:
+                away = np.array([0, 0, 1.0])
+            self.retreat_dir[side] = away + 0.3 * self.rng.standard_normal(3) * np.array([1, 1, 0])
+        step = self.config.probe_retreat / 12 / env.config.max_dpos
+        return self.retreat_dir[side] * step
