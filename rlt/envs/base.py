@@ -256,6 +256,17 @@ class BimanualEnv(gym.Env):
         self.model.eq_data[eq, 10] = 1.0
         self.data.eq_active[eq] = 1
 
+    def hand_pose_for_object(self, body: str, obj_pos, obj_quat) -> tuple[np.ndarray, np.ndarray]:
+        """Hand pose that puts the grasped `body` at (obj_pos, obj_quat), given its actual grip.
+
+        Uses the grasp weld's relative pose, so an object grasped off-centre or rotated in the
+        hand is still placed exactly (what a human operator does by looking at the object).
+        """
+        eq = self._grasp_eq[body]
+        rel_pos, rel_quat = self.model.eq_data[eq, 3:6], self.model.eq_data[eq, 6:10]
+        hand_quat = quat_mul(np.asarray(obj_quat, dtype=float), quat_conj(rel_quat))
+        return np.asarray(obj_pos, dtype=float) - quat_rotate(hand_quat, rel_pos), hand_quat
+
     def is_grasped(self, body: str) -> bool:
         return bool(self.data.eq_active[self._grasp_eq[body]])
 

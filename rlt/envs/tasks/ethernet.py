@@ -135,8 +135,10 @@ class EthernetTeleop(Teleoperator):
         self.pushing = 0
 
     def _hand_pose_for_tip(self, env: EthernetEnv, tip_xyz) -> tuple[np.ndarray, np.ndarray]:
+        """Hand pose putting the plug tip at `tip_xyz`, the plug aligned with the port."""
         q = euler_to_quat(0, 0, env.port_yaw)
-        return np.asarray(tip_xyz) - quat_rotate(q, PLUG_IN_HAND + np.array([0, 0, -PLUG_HZ])), q
+        plug_center = np.asarray(tip_xyz) + quat_rotate(q, np.array([0, 0, PLUG_HZ]))
+        return env.hand_pose_for_object("plug", plug_center, q)
 
     def contact_reached(self, env: EthernetEnv) -> bool:
         return bool(env.plug_tip_in_port()[2] < 0.003)
