@@ -1,0 +1,1 @@
+"""Datasets: teleoperated demonstrations (LeRobot-like Parquet layout) and their collection."""

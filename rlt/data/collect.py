@@ -1,0 +1,240 @@
+"""Teleoperated episodes: demonstrations for the VLA and the teleoperator's own statistics.
+
+`generate_demos(task, config, out_dir)` does two things per setting ("critical", "full"):
+1. *stats* episodes, run without rendering (fast): the teleoperator's success rate, speed
+   (critical-phase seconds) and hesitation (retreats, pauses) -- the "human teleop" baseline
+   of the paper's speed comparison;
+2. *demo* episodes, rendered with all three cameras and saved in the LeRobot-like layout of
+   `rlt.data.demos`. Only successful episodes are kept as demonstrations (as a human operator
+   would discard a botched take); the discarded count is recorded.
+Stats and demo episodes draw their seeds from disjoint streams derived from one base seed,
+so the statistics are measured on episodes the VLA never sees.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from rlt.config import to_dict
+from rlt.data.demos import DatasetWriter, EpisodeData
+from rlt.envs.base import CAMERAS, SETTINGS, BimanualEnv
+from rlt.envs.registry import TASKS, make_env, make_teleop
+from rlt.envs.teleop import TeleopConfig
+
+PURPOSES = ("stats", "demos")
+
+
+@dataclass(frozen=True)
+class DemosConfig:
+    """`generate_demos` section of params.yaml."""
+
+    tasks: tuple[str, ...] = tuple(TASKS)  # tasks the stage runs for (dvc.yaml foreach)
+    seed: int = 0  # base seed; every episode's seeds derive from it
+    image_size: int = 64  # square RGB images per camera in saved demos
+    episodes_critical: int = 40  # successful demos to save from the critical-phase reset
+    episodes_full: int = 10  # successful demos to save from the full-task (home) reset
+    stats_episodes: int = 50  # teleop-statistics episodes per setting (not rendered, not saved)
+    max_attempts_factor: float = 3.0  # give up after this many x the requested demo episodes
+    teleop: TeleopConfig = field(default_factory=TeleopConfig)  # overrides of the operator's defaults
+
+    def __post_init__(self):
+        unknown = [t for t in self.tasks if t not in TASKS]
+        if unknown:
+            raise ValueError(f"tasks: unknown task(s) {unknown}; known: {list(TASKS)}")
+        for k in ("episodes_critical", "episodes_full", "stats_episodes"):
+            if getattr(self, k) < 0:
+                raise ValueError(f"{k} must be >= 0, got {getattr(self, k)}")
+        if self.max_attempts_factor < 1.0:
+            raise ValueError(f"max_attempts_factor must be >= 1, got {self.max_attempts_factor}")
+        if not 16 <= self.image_size <= 512:
+            raise ValueError(f"image_size must be in [16, 512], got {self.image_size}")
+
+    def demo_episodes(self, setting: str) -> int:
+        return self.episodes_critical if setting == "critical" else self.episodes_full
+
+
+@dataclass
+class EpisodeResult:
+    """One teleop episode: outcome, operator statistics and (if recorded) its frames."""
+
+    task: str
+    setting: str
+    env_seed: int
+    teleop_seed: int
+    steps: int
+    success: bool
+    failure: bool
+    truncated: bool
+    critical_steps: int
+    retreats: int
+    pauses: int
+    dt: float
+    frames: EpisodeData | None = None
+
+    @property
+    def seconds(self) -> float:
+        return self.steps * self.dt
+
+    @property
+    def critical_seconds(self) -> float:
+        return self.critical_steps * self.dt
+
+    def summary(self) -> dict:
+        """The per-episode line of meta/episodes.jsonl (beyond episode/length/success/setting)."""
+        return {"seed": self.env_seed, "teleop_seed": self.teleop_seed, "seconds": round(self.seconds, 4),
+                "critical_seconds": round(self.critical_seconds, 4), "retreats": self.retreats,
+                "pauses": self.pauses, "failure": self.failure, "truncated": self.truncated}
+
+
+def episode_seeds(base_seed: int, task: str, setting: str, purpose: str, n: int) -> list[tuple[int, int]]:
+    """`n` (env_seed, teleop_seed) pairs for one (task, setting, purpose) stream.
+
+    Derived with numpy's SeedSequence from (base seed, task, setting, purpose, index): streams
+    for different purposes (stats vs demos), settings or tasks never share seeds by construction
+    of the entropy, and a stream's prefix does not change when `n` grows.
+    """
+    if purpose not in PURPOSES:
+        raise ValueError(f"purpose must be one of {PURPOSES}, got {purpose!r}")
+    key = [base_seed, zlib.crc32(task.encode()), SETTINGS.index(setting), PURPOSES.index(purpose)]
+    out = []
+    for i in range(n):
+        s = np.random.SeedSequence(key + [i]).generate_state(2)
+        out.append((int(s[0] & 0x7FFFFFFF), int(s[1] & 0x7FFFFFFF)))
+    return out
+
+
+def run_teleop_episode(env: BimanualEnv, teleop_config: TeleopConfig, env_seed: int, teleop_seed: int,
+                       record: bool = False) -> EpisodeResult:
+    """Run the scripted operator from `env.reset(seed=env_seed)` until success, failure or timeout.
+
+    With `record`, keep every frame (observation at t, action from it); the env must render.
+    """
+    obs, info = env.reset(seed=env_seed)
+    tel = make_teleop(env, teleop_config, seed=teleop_seed)
+    proprio, actions, critical = [], [], []
+    images: dict[str, list] = {cam: [] for cam in CAMERAS}
+    while True:
+        action = tel.act(obs)
+        if record:
+            proprio.append(obs["proprio"])
+            actions.append(action)
+            critical.append(info["critical_phase"])
+            for cam in CAMERAS:
+                images[cam].append(obs[cam])
+        obs, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            break
+    frames = None
+    if record:
+        frames = EpisodeData(task=env.task_name, instruction=env.instruction, setting=env.setting,
+                             proprio=np.stack(proprio), action=np.stack(actions).astype(np.float32),
+                             critical=np.array(critical, bool), images={c: np.stack(v) for c, v in images.items()},
+                             success=bool(info["success"]))
+    return EpisodeResult(task=env.task_name, setting=env.setting, env_seed=env_seed, teleop_seed=teleop_seed,
+                         steps=info["step"], success=bool(info["success"]), failure=bool(info["failure"]),
+                         truncated=bool(truncated), critical_steps=tel.stats.critical_steps,
+                         retreats=tel.stats.retreats, pauses=tel.stats.pauses, dt=env.dt, frames=frames)
+
+
+def teleop_statistics(results: list[EpisodeResult]) -> dict:
+    """Success rate and speed/hesitation statistics of a list of teleop episodes.
+
+    Speeds (seconds) are over successful episodes: the time a successful operator takes.
+    """
+    n = len(results)
+    ok = [r for r in results if r.success]
+
+    def stat(fn, xs):
+        return round(float(fn(xs)), 4) if len(xs) else None
+
+    return {
+        "episodes": n,
+        "successes": len(ok),
+        "success_rate": round(len(ok) / n, 4) if n else None,
+        "failures": sum(r.failure for r in results),
+        "timeouts": sum(r.truncated for r in results),
+        "median_critical_seconds": stat(np.median, [r.critical_seconds for r in ok]),
+        "mean_critical_seconds": stat(np.mean, [r.critical_seconds for r in ok]),
+        "median_episode_seconds": stat(np.median, [r.seconds for r in ok]),
+        "mean_retreats": stat(np.mean, [r.retreats for r in results]),
+        "median_retreats": stat(np.median, [r.retreats for r in results]),
+        "mean_pauses": stat(np.mean, [r.pauses for r in results]),
+    }
+
+
+def generate_demos(task: str, config: DemosConfig, out_dir: Path | str,
+                   progress: Callable[[str, EpisodeResult], None] | None = None) -> dict:
+    """Teleop statistics and successful demonstrations for `task`; writes the dataset to `out_dir`.
+
+    Returns the report (per setting: teleop statistics over the stats episodes and demo counts).
+    `progress(kind, result)` is called after every episode (kind: "stats" or "demos").
+    """
+    t0 = time.perf_counter()
+    report: dict = {"task": task, "seed": config.seed, "settings": {}}
+    for setting in SETTINGS:
+        env = make_env(task, setting, render=False)  # ~0.5 ms/step: statistics are cheap
+        results = []
+        for env_seed, teleop_seed in episode_seeds(config.seed, task, setting, "stats", config.stats_episodes):
+            results.append(run_teleop_episode(env, config.teleop, env_seed, teleop_seed))
+            if progress:
+                progress("stats", results[-1])
+        report["instruction"] = env.instruction
+        report["settings"][setting] = {"time_limit_seconds": env.time_limit_steps * env.dt,
+                                       **teleop_statistics(results)}
+        env.close()
+
+    writer = None
+    try:
+        for setting in SETTINGS:
+            env = make_env(task, setting, image_size=config.image_size, render=True)
+            if writer is None:
+                writer = DatasetWriter(out_dir, task, env.instruction, fps=1.0 / env.dt, image_size=config.image_size)
+            want = config.demo_episodes(setting)
+            saved = attempts = frames = 0
+            for env_seed, teleop_seed in episode_seeds(config.seed, task, setting, "demos",
+                                                       int(np.ceil(want * config.max_attempts_factor))):
+                if saved >= want:
+                    break
+                r = run_teleop_episode(env, config.teleop, env_seed, teleop_seed, record=True)
+                attempts += 1
+                if r.success:  # a botched take is discarded, as a human operator would
+                    writer.add(r.frames, **r.summary())
+                    saved += 1
+                    frames += r.steps
+                if progress:
+                    progress("demos", r)
+            env.close()
+            if saved < want:
+                warnings.warn(f"{task}/{setting}: only {saved} of {want} demos succeeded in {attempts} attempts")
+            report["settings"][setting].update(
+                {"demos_requested": want, "demos_saved": saved, "demos_discarded": attempts - saved,
+                 "demo_frames": frames, "demo_success_rate": round(saved / attempts, 4) if attempts else None})
+        report["demo_episodes"] = len(writer.episodes)
+        report["demo_frames"] = writer.total_frames
+        writer.close(seed=config.seed, teleop=to_dict(config.teleop),
+                     discarded_episodes={s: report["settings"][s]["demos_discarded"] for s in SETTINGS})
+    except BaseException:
+        if writer is not None:
+            writer.abort()
+        raise
+    report["wall_seconds"] = round(time.perf_counter() - t0, 2)
+    return report
+
+
+def aggregate_reports(reports: dict[str, dict]) -> dict:
+    """All tasks' teleop reports in one metrics document (task -> setting -> statistics)."""
+    keys = ("success_rate", "median_critical_seconds", "mean_retreats", "median_retreats", "episodes",
+            "demos_saved", "demos_discarded")
+    out = {"tasks": {}}
+    for task, rep in sorted(reports.items()):
+        out["tasks"][task] = {s: {k: v.get(k) for k in keys} for s, v in rep["settings"].items()}
+        out["tasks"][task]["demo_frames"] = rep.get("demo_frames")
+        out["tasks"][task]["wall_seconds"] = rep.get("wall_seconds")
+    return out

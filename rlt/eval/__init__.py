@@ -1,0 +1,1 @@
+"""Policy evaluation: seeded episodes -> per-episode rows -> aggregates (success, throughput)."""

@@ -1,0 +1,208 @@
+"""`RLTAgent`: the chunked TD3-style actor-critic of Sec. IV-B (Eq. 3-5, Alg. 1 lines 13-17).
+
+One `update(batch)` = one critic update; every `critic_updates_per_actor_update`-th call also
+does one actor update; the target critics move by Polyak averaging after every critic update.
+
+    critic:  Q_hat = R + gamma^n (1 - terminal) min_i Q'_i(x', a'),  a' ~ pi(x', ref')
+             L_Q = sum_i mean (Q_i(x, a) - Q_hat)^2
+    actor:   a ~ pi(x, dropout(ref)),  L_pi = mean[-Q_1(x, a) + beta * ||a - ref||^2]
+
+ref' is the stored reference chunk at x' and enters the target actor undropped (at inference
+the reference is always present). Reference dropout zeroes the whole reference chunk of a
+random `reference_dropout` fraction of the actor batch; the BC term always uses the true one.
+"""
+
+from __future__ import annotations
+
+import contextlib
+
+import numpy as np
+import torch
+from torch import nn
+
+from rlt.rl.config import RLTConfig
+from rlt.rl.networks import Actor, TwinCritic
+
+
+@contextlib.contextmanager
+def frozen(module: nn.Module):
+    """No parameter grads for `module` inside (the actor loss backpropagates through the critic
+    to the actions only; computing critic weight grads there would be wasted work)."""
+    flags = [p.requires_grad for p in module.parameters()]
+    for p in module.parameters():
+        p.requires_grad_(False)
+    try:
+        yield
+    finally:
+        for p, f in zip(module.parameters(), flags):
+            p.requires_grad_(f)
+
+
+def drop_reference(reference: torch.Tensor, p: float, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+    """Reference-action dropout: zero the whole chunk of each sample with probability p.
+    Returns (reference with dropped rows zeroed, boolean mask of dropped rows)."""
+    dropped = torch.rand(reference.shape[0], generator=generator) < p
+    return reference * (~dropped).to(reference.dtype).view(-1, *([1] * (reference.dim() - 1))), dropped
+
+
+def bc_distance(action: torch.Tensor, reference: torch.Tensor, reduction: str) -> torch.Tensor:
+    """||a - ref||^2 per sample for (B, C, D) chunks, normalized as RLTConfig.bc_reduction says."""
+    sq = (action - reference).pow(2)
+    if reduction == "step_mean":
+        return sq.sum(-1).mean(-1)
+    if reduction == "sum":
+        return sq.flatten(1).sum(-1)
+    return sq.flatten(1).mean(-1)
+
+
+def _check_finite(name: str, value: torch.Tensor, step: int):
+    if not torch.isfinite(value).all():
+        raise FloatingPointError(f"RLTAgent: {name} is {value.detach().float().cpu().numpy()} at critic "
+                                 f"update {step}; stop and resume from the last good checkpoint")
+
+
+class RLTAgent:
+    def __init__(self, cfg: RLTConfig):
+        self.cfg = cfg
+        net_kw = dict(input_layer_norm=cfg.input_layer_norm, hidden_layer_norm=cfg.hidden_layer_norm)
+        # Network init draws from a private stream so the seed alone fixes the weights.
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(cfg.seed)
+            self.actor = Actor(cfg.state_dim, cfg.action_dim, cfg.chunk, cfg.hidden_dims, cfg.actor_std,
+                               use_reference=cfg.use_reference_in_actor, **net_kw)
+            self.critic = TwinCritic(cfg.state_dim, cfg.action_dim, cfg.chunk, cfg.hidden_dims, **net_kw)
+        self.critic_target = TwinCritic(cfg.state_dim, cfg.action_dim, cfg.chunk, cfg.hidden_dims, **net_kw)
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.critic_target.requires_grad_(False)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr)
+        # Separate streams: rollout sampling must not shift the learner's noise (async loops).
+        self.update_gen = torch.Generator().manual_seed(cfg.seed + 1)
+        self.act_gen = torch.Generator().manual_seed(cfg.seed + 2)
+        self.num_critic_updates = 0
+        self.num_actor_updates = 0
+
+    def _autocast(self):
+        return torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.cfg.bf16_autocast)
+
+    # --- acting ------------------------------------------------------------------------------
+
+    @torch.no_grad()
+    def act(self, x, reference_chunk, deterministic: bool = False) -> np.ndarray:
+        """Action chunk (C, action_dim) in [-1, 1] for RL state x and the VLA's reference chunk
+        (C, action_dim); batched inputs (B, state_dim), (B, C, action_dim) give (B, C, action_dim).
+        deterministic=True returns the mean (evaluation)."""
+        x_t = torch.as_tensor(np.asarray(x, np.float32))
+        ref_t = torch.as_tensor(np.asarray(reference_chunk, np.float32))
+        single = x_t.dim() == 1
+        if single:
+            x_t, ref_t = x_t[None], ref_t[None]
+        if ref_t.shape[1:] != (self.cfg.chunk, self.cfg.action_dim):
+            raise ValueError(f"act: reference_chunk must be (C={self.cfg.chunk}, {self.cfg.action_dim}), "
+                             f"got {tuple(ref_t.shape[1:])}")
+        with self._autocast():
+            if deterministic:
+                a = self.actor(x_t, ref_t)
+            else:
+                a = self.actor.sample(x_t, ref_t, self.act_gen)
+        a = a.float().clamp(-1.0, 1.0).numpy()
+        return a[0] if single else a
+
+    # --- learning ----------------------------------------------------------------------------
+
+    def updates_owed(self, transitions_since_learning_start: int) -> int:
+        """Critic updates still due under the update-to-data ratio: utd_ratio per chunk
+        transition stored since learning began, minus those done (never negative)."""
+        return max(0, self.cfg.utd_ratio * transitions_since_learning_start - self.num_critic_updates)
+
+    def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
+        """One critic update, an actor update every `critic_updates_per_actor_update` calls,
+        then the Polyak step of the target critics. Returns scalar diagnostics."""
+        info = self._update_critic(batch)
+        self.num_critic_updates += 1
+        if self.num_critic_updates % self.cfg.critic_updates_per_actor_update == 0:
+            info.update(self._update_actor(batch))
+            self.num_actor_updates += 1
+        self._polyak()
+        info["num_critic_updates"] = self.num_critic_updates
+        info["num_actor_updates"] = self.num_actor_updates
+        return info
+
+    def _update_critic(self, b: dict[str, torch.Tensor]) -> dict[str, float]:
+        cfg = self.cfg
+        with torch.no_grad(), self._autocast():
+            next_a = self.actor.sample(b["next_x"], b["next_reference"], self.update_gen,
+                                       noise_std=cfg.target_noise_std, noise_clip=cfg.target_noise_clip)
+            tq1, tq2 = self.critic_target(b["next_x"], next_a)
+        bootstrap = b["discount"] * (1.0 - b["terminal"])  # gamma^n, 0 after termination
+        target = b["reward"] + bootstrap * torch.min(tq1, tq2).float()
+        with self._autocast():
+            q1, q2 = self.critic(b["x"], b["action"])
+        q1, q2 = q1.float(), q2.float()
+        loss = (q1 - target).pow(2).mean() + (q2 - target).pow(2).mean()
+        _check_finite("critic loss", loss, self.num_critic_updates)
+        self.critic_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        grad_norm = nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.grad_clip)
+        _check_finite("critic grad norm", grad_norm, self.num_critic_updates)
+        self.critic_opt.step()
+        return {"critic/loss": loss.item(), "critic/q1": q1.mean().item(), "critic/target": target.mean().item(),
+                "critic/grad_norm": grad_norm.item()}
+
+    def _update_actor(self, b: dict[str, torch.Tensor]) -> dict[str, float]:
+        cfg = self.cfg
+        ref_in, dropped = drop_reference(b["reference"], cfg.reference_dropout, self.update_gen)
+        with self._autocast(), frozen(self.critic):
+            a = self.actor.sample(b["x"], ref_in, self.update_gen)
+            q = self.critic.q1(b["x"], a).float()
+        bc = bc_distance(a.float(), b["reference"], cfg.bc_reduction)
+        loss = (-q + cfg.beta * bc).mean()
+        _check_finite("actor loss", loss, self.num_critic_updates)
+        self.actor_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        grad_norm = nn.utils.clip_grad_norm_(self.actor.parameters(), cfg.grad_clip)
+        _check_finite("actor grad norm", grad_norm, self.num_critic_updates)
+        self.actor_opt.step()
+        return {"actor/loss": loss.item(), "actor/q": q.mean().item(), "actor/bc": bc.mean().item(),
+                "actor/grad_norm": grad_norm.item(), "actor/ref_dropped_frac": dropped.float().mean().item()}
+
+    @torch.no_grad()
+    def _polyak(self):
+        tau = self.cfg.tau
+        for p, tp in zip(self.critic.parameters(), self.critic_target.parameters()):
+            tp.lerp_(p, tau)
+        for b, tb in zip(self.critic.buffers(), self.critic_target.buffers()):
+            tb.copy_(b)
+
+    # --- checkpointing -----------------------------------------------------------------------
+
+    def state_dict(self) -> dict:
+        """Networks, optimizers, RNG streams and counters: enough to resume bit-identically."""
+        return {
+            "config": self.cfg.to_dict(),
+            "actor": self.actor.state_dict(),
+            "critic": self.critic.state_dict(),
+            "critic_target": self.critic_target.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "update_gen": self.update_gen.get_state(),
+            "act_gen": self.act_gen.get_state(),
+            "num_critic_updates": self.num_critic_updates,
+            "num_actor_updates": self.num_actor_updates,
+        }
+
+    def load_state_dict(self, state: dict):
+        saved, mine = state["config"], self.cfg.to_dict()
+        diff = {k: (saved.get(k), v) for k, v in mine.items() if saved.get(k) != v}
+        if diff:
+            raise ValueError(f"RLTAgent.load_state_dict: config mismatch (saved, this): {diff}")
+        self.actor.load_state_dict(state["actor"])
+        self.critic.load_state_dict(state["critic"])
+        self.critic_target.load_state_dict(state["critic_target"])
+        self.actor_opt.load_state_dict(state["actor_opt"])
+        self.critic_opt.load_state_dict(state["critic_opt"])
+        self.update_gen.set_state(state["update_gen"])
+        self.act_gen.set_state(state["act_gen"])
+        self.num_critic_updates = int(state["num_critic_updates"])
+        self.num_actor_updates = int(state["num_actor_updates"])
+

@@ -1,0 +1,97 @@
+"""The small actor and twin critic of Sec. IV-B, on the RL state x = (z_rl, proprio).
+
+Chunks are (B, C, action_dim) tensors at the interface and flattened to C*action_dim inside.
+
+Squashing: the actor mean is tanh(MLP(.)), so it lies in (-1, 1) like the env's actions; the
+Gaussian sample mean + std * eps is then clipped to [-1, 1]. A reference entry of exactly +-1
+(e.g. a gripper command) is approached asymptotically by the mean, never met; with a fixed
+std of 0.05 the clipped sample reaches it anyway.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+
+def mlp(in_dim: int, hidden_dims: tuple[int, ...], out_dim: int, hidden_layer_norm: bool = False) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    d = in_dim
+    for h in hidden_dims:
+        layers.append(nn.Linear(d, h))
+        if hidden_layer_norm:
+            layers.append(nn.LayerNorm(h))
+        layers.append(nn.ReLU())
+        d = h
+    layers.append(nn.Linear(d, out_dim))
+    return nn.Sequential(*layers)
+
+
+def clip_straight_through(a: torch.Tensor) -> torch.Tensor:
+    """Clip to [-1, 1] in the forward pass, identity gradient in the backward pass, so a sample
+    that lands just outside the box still tells the actor which way the critic prefers."""
+    return a + (a.clamp(-1.0, 1.0) - a).detach()
+
+
+class Actor(nn.Module):
+    """pi(a_1:C | x, ref_1:C) = N(mu(x, ref), std^2 I) over the flattened chunk (Eq. 4).
+
+    With use_reference=False ("w/o pass-through") the reference never enters the network.
+    """
+
+    def __init__(self, state_dim: int, action_dim: int, chunk: int, hidden_dims: tuple[int, ...],
+                 std: float, use_reference: bool = True, input_layer_norm: bool = True,
+                 hidden_layer_norm: bool = False):
+        super().__init__()
+        self.action_dim, self.chunk, self.std, self.use_reference = action_dim, chunk, std, use_reference
+        self.state_norm = nn.LayerNorm(state_dim) if input_layer_norm else nn.Identity()
+        in_dim = state_dim + (chunk * action_dim if use_reference else 0)
+        self.net = mlp(in_dim, hidden_dims, chunk * action_dim, hidden_layer_norm)
+
+    def forward(self, x: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
+        """Mean chunk mu(x, ref), shape (B, C, action_dim), in (-1, 1)."""
+        h = self.state_norm(x)
+        if self.use_reference:
+            h = torch.cat([h, reference.flatten(1).to(h.dtype)], dim=-1)
+        return torch.tanh(self.net(h)).view(-1, self.chunk, self.action_dim)
+
+    def sample(self, x: torch.Tensor, reference: torch.Tensor, generator: torch.Generator,
+               noise_std: float | None = None, noise_clip: float = 0.0) -> torch.Tensor:
+        """A reparameterized sample mu + noise, clipped (straight-through) to [-1, 1].
+
+        noise_std defaults to the actor's fixed std; noise_clip > 0 bounds |noise| (TD3 target
+        policy smoothing)."""
+        mean = self(x, reference)
+        std = self.std if noise_std is None else noise_std
+        if std == 0.0:
+            return mean
+        noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype) * std
+        if noise_clip > 0.0:
+            noise = noise.clamp(-noise_clip, noise_clip)
+        return clip_straight_through(mean + noise)
+
+
+class QNetwork(nn.Module):
+    """Q(x, a_1:C) -> (B,)."""
+
+    def __init__(self, state_dim: int, action_dim: int, chunk: int, hidden_dims: tuple[int, ...],
+                 input_layer_norm: bool = True, hidden_layer_norm: bool = False):
+        super().__init__()
+        self.state_norm = nn.LayerNorm(state_dim) if input_layer_norm else nn.Identity()
+        self.net = mlp(state_dim + chunk * action_dim, hidden_dims, 1, hidden_layer_norm)
+
+    def forward(self, x: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        h = self.state_norm(x)
+        return self.net(torch.cat([h, action.flatten(1).to(h.dtype)], dim=-1)).squeeze(-1)
+
+
+class TwinCritic(nn.Module):
+    """Two independent Q networks (TD3's clipped double Q)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__()
+        self.q1 = QNetwork(*args, **kwargs)
+        self.q2 = QNetwork(*args, **kwargs)
+
+    def forward(self, x: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.q1(x, action), self.q2(x, action)

@@ -1,0 +1,57 @@
+"""Small shared helpers: device choice, seeding, parameter counts, config parsing, state hashes."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import random
+from typing import Any, Mapping, TypeVar
+
+import numpy as np
+import torch
+
+T = TypeVar("T")
+
+
+def default_device() -> torch.device:
+    """CUDA if available, else CPU."""
+    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+
+
+def set_seed(seed: int) -> None:
+    """Seed Python, NumPy and torch (all devices)."""
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+
+
+def num_params(module: torch.nn.Module, trainable_only: bool = False) -> int:
+    return sum(p.numel() for p in module.parameters() if p.requires_grad or not trainable_only)
+
+
+def config_from_dict(cls: type[T], d: Mapping[str, Any]) -> T:
+    """Build dataclass `cls` from a mapping; an unknown key is an error that names it."""
+    if not isinstance(d, Mapping):
+        raise TypeError(f"{cls.__name__}: expected a mapping, got {type(d).__name__}")
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(d) - names)
+    if unknown:
+        raise ValueError(f"{cls.__name__}: unknown config key(s) {unknown}; valid keys are {sorted(names)}")
+    return cls(**d)
+
+
+def state_dict_hash(state_dict: Mapping[str, torch.Tensor]) -> str:
+    """sha256 over (name, dtype, shape, raw bytes) of every tensor, in sorted key order.
+
+    Identical weights give the identical hash regardless of device; any changed bit changes it.
+    """
+    h = hashlib.sha256()
+    for k in sorted(state_dict):
+        t = state_dict[k]
+        if not isinstance(t, torch.Tensor):
+            h.update(f"{k}={t!r};".encode())
+            continue
+        t = t.detach().to("cpu").contiguous()
+        h.update(f"{k}:{t.dtype}:{tuple(t.shape)};".encode())
+        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
+    return h.hexdigest()

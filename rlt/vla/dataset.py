@@ -1,0 +1,88 @@
+"""Action-chunk samples from in-memory episodes (independent of any file format).
+
+An episode is a dict of numpy arrays
+    "images":  uint8   (T, 3, H, W, 3)   cameras in CAMERAS order
+    "proprio": float32 (T, 28)
+    "actions": float32 (T, 14)
+    "instruction": str
+Sample i is one frame t of one episode with the chunk a_t..a_{t+H-1}; steps past the episode end
+are padded with the episode's last action and marked False in "action_mask". `collate_chunks`
+stacks samples into the batch format documented in rlt/vla/model.py.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from rlt.vla.model import ACTION_DIM, CAMERAS, PROPRIO_DIM
+
+
+def _check_episode(i: int, ep: dict[str, Any]) -> int:
+    for key in ("images", "proprio", "actions", "instruction"):
+        if key not in ep:
+            raise KeyError(f"episode {i} has no {key!r}")
+    T = len(ep["actions"])
+    im, pr, ac = np.asarray(ep["images"]), np.asarray(ep["proprio"]), np.asarray(ep["actions"])
+    if T == 0:
+        raise ValueError(f"episode {i} is empty")
+    if im.dtype != np.uint8 or im.ndim != 5 or im.shape[:2] != (T, len(CAMERAS)) or im.shape[-1] != 3:
+        raise ValueError(f"episode {i}: images must be uint8 (T={T}, {len(CAMERAS)}, H, W, 3), got {im.dtype} {im.shape}")
+    if pr.shape != (T, PROPRIO_DIM):
+        raise ValueError(f"episode {i}: proprio must be (T={T}, {PROPRIO_DIM}), got {pr.shape}")
+    if ac.shape != (T, ACTION_DIM):
+        raise ValueError(f"episode {i}: actions must be (T={T}, {ACTION_DIM}), got {ac.shape}")
+    if not isinstance(ep["instruction"], str):
+        raise TypeError(f"episode {i}: instruction must be a str")
+    return T
+
+
+class ChunkDataset(Dataset):
+    """Every frame of every episode, each with its (padded, masked) action chunk."""
+
+    def __init__(self, episodes: Sequence[dict[str, Any]], chunk_size: int = 50):
+        if chunk_size <= 0:
+            raise ValueError(f"chunk_size must be > 0, got {chunk_size}")
+        self.episodes = list(episodes)
+        self.chunk_size = chunk_size
+        lengths = [_check_episode(i, ep) for i, ep in enumerate(self.episodes)]
+        self.index = np.array([(e, t) for e, T in enumerate(lengths) for t in range(T)], dtype=np.int64).reshape(-1, 2)
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def __getitem__(self, i: int) -> dict[str, Any]:
+        e, t = self.index[i]
+        ep = self.episodes[e]
+        actions = np.asarray(ep["actions"], dtype=np.float32)
+        T, H = len(actions), self.chunk_size
+        n = min(H, T - t)
+        chunk = np.empty((H, actions.shape[1]), dtype=np.float32)
+        chunk[:n] = actions[t : t + n]
+        chunk[n:] = actions[-1]  # pad with the last action (the robot holds still)
+        mask = np.zeros(H, dtype=bool)
+        mask[:n] = True
+        return {"images": np.asarray(ep["images"][t]), "proprio": np.asarray(ep["proprio"][t], dtype=np.float32),
+                "instruction": ep["instruction"], "actions": chunk, "action_mask": mask}
+
+
+def collate_chunks(samples: list[dict[str, Any]]) -> dict[str, Any]:
+    """Stack samples into the VLA batch format (torch tensors + list of instructions)."""
+    return {
+        "images": torch.from_numpy(np.stack([s["images"] for s in samples])),
+        "proprio": torch.from_numpy(np.stack([s["proprio"] for s in samples])),
+        "instruction": [s["instruction"] for s in samples],
+        "actions": torch.from_numpy(np.stack([s["actions"] for s in samples])),
+        "action_mask": torch.from_numpy(np.stack([s["action_mask"] for s in samples])),
+    }
+
+
+def normalization_stats(episodes: Sequence[dict[str, Any]]) -> dict[str, np.ndarray]:
+    """Per-dimension mean/std of proprio and actions over all frames (for `VLA.set_normalization`)."""
+    pr = np.concatenate([np.asarray(ep["proprio"], dtype=np.float64) for ep in episodes])
+    ac = np.concatenate([np.asarray(ep["actions"], dtype=np.float64) for ep in episodes])
+    return {"proprio_mean": pr.mean(0).astype(np.float32), "proprio_std": pr.std(0).astype(np.float32),
+            "action_mean": ac.mean(0).astype(np.float32), "action_std": ac.std(0).astype(np.float32)}

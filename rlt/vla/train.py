@@ -1,0 +1,208 @@
+"""Training loops for the VLA and the RL token (Alg. 1, lines 1-3), as library functions.
+
+    pretrain(vla, dataset, cfg)                         multi-task L_vla (all tasks' demos)
+    finetune_with_rl_token(vla, rl_token, dataset, cfg) min_phi,theta L_ro(phi) + alpha * L_vla(theta)
+
+Both are deterministic given `cfg.seed` and the initial weights (data order, flow noise, flow time
+and context dropout all come from seeded generators). The learning-rate schedule (linear warmup,
+then cosine to `min_lr_ratio * lr`) is sized to exactly `cfg.steps`: the last step runs at the
+minimum lr (a peer's RL token was under-trained by a schedule sized for more steps than were run).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Iterator, Mapping
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from rlt.rl_token.model import RLToken, rl_token_inputs
+from rlt.utils import config_from_dict, set_seed
+from rlt.vla.dataset import ChunkDataset, collate_chunks, normalization_stats
+from rlt.vla.model import VLA
+
+
+@dataclass
+class TrainConfig:
+    steps: int = 2000  # optimizer steps (paper: 2000-10000 for fine-tuning + RL token)
+    batch_size: int = 32  # samples per step
+    lr: float = 3e-4  # peak lr of the VLA parameters
+    rl_token_lr: float = 3e-4  # peak lr of the RL-token parameters (finetune only)
+    weight_decay: float = 0.01  # AdamW decay on Linear/Conv weights only (not norms, biases, embeddings)
+    warmup_frac: float = 0.05  # fraction of `steps` with linear lr warmup
+    min_lr_ratio: float = 0.1  # cosine decays to min_lr_ratio * peak lr at the last step
+    grad_clip: float = 1.0  # max grad norm, applied per module (VLA and RL token separately); 0 = off
+    alpha: float = 1.0  # finetune only: weight of L_vla; 0 freezes the VLA (no VLA gradients at all)
+    seed: int = 0  # seeds data order and all training noise
+    log_every: int = 50  # history row every this many steps (and at the last step)
+    progress: bool = True  # show a tqdm progress bar
+
+    def __post_init__(self):
+        for name in ("steps", "batch_size", "log_every"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v > 0):
+                raise ValueError(f"TrainConfig.{name} must be a positive int, got {v!r}")
+        for name in ("lr", "rl_token_lr"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"TrainConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        for name, lo, hi in (("warmup_frac", 0.0, 1.0), ("min_lr_ratio", 0.0, 1.0)):
+            v = getattr(self, name)
+            if not lo <= v < hi:
+                raise ValueError(f"TrainConfig.{name} must be in [{lo}, {hi}), got {v!r}")
+        for name in ("weight_decay", "grad_clip", "alpha"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"TrainConfig.{name} must be >= 0, got {getattr(self, name)!r}")
+        if not isinstance(self.seed, int):
+            raise ValueError(f"TrainConfig.seed must be an int, got {self.seed!r}")
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "TrainConfig":
+        return config_from_dict(cls, d)
+
+
+def lr_factor(step: int, cfg: TrainConfig) -> float:
+    """Multiplier of the peak lr at optimizer step `step` in [0, cfg.steps)."""
+    warm = max(1, round(cfg.warmup_frac * cfg.steps)) if cfg.warmup_frac > 0 else 0
+    if step < warm:
+        return (step + 1) / warm
+    progress = (step - warm) / max(1, cfg.steps - 1 - warm)
+    return cfg.min_lr_ratio + (1.0 - cfg.min_lr_ratio) * 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
+
+
+def _param_groups(module: torch.nn.Module, lr: float, weight_decay: float) -> list[dict]:
+    params = [p for p in module.parameters() if p.requires_grad]
+    ids = {id(m.weight) for m in module.modules() if isinstance(m, (torch.nn.Linear, torch.nn.Conv2d))}
+    decay = [p for p in params if id(p) in ids]
+    return [{"params": decay, "weight_decay": weight_decay, "peak_lr": lr},
+            {"params": [p for p in params if id(p) not in ids], "weight_decay": 0.0, "peak_lr": lr}]
+
+
+def _batches(dataset: ChunkDataset, cfg: TrainConfig, device) -> Iterator[dict[str, Any]]:
+    """`cfg.steps` batches; sampling without replacement within each pass over the data."""
+    gen = torch.Generator().manual_seed(cfg.seed)
+    order = torch.empty(0, dtype=torch.long)
+    need = cfg.steps * cfg.batch_size
+    while len(order) < need:
+        order = torch.cat([order, torch.randperm(len(dataset), generator=gen)])
+    for s in range(cfg.steps):
+        b = collate_chunks([dataset[int(i)] for i in order[s * cfg.batch_size : (s + 1) * cfg.batch_size]])
+        yield {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in b.items()}
+
+
+def _clip(module: torch.nn.Module, max_norm: float) -> float:
+    params = [p for p in module.parameters() if p.grad is not None]
+    if not params:
+        return 0.0
+    if max_norm > 0:
+        return float(torch.nn.utils.clip_grad_norm_(params, max_norm))
+    return float(torch.linalg.vector_norm(torch.stack([p.grad.norm() for p in params])))
+
+
+class _Logger:
+    def __init__(self, cfg: TrainConfig, keys: tuple[str, ...]):
+        self.cfg, self.keys = cfg, keys
+        self.history: dict[str, list] = {"step": [], "lr": [], **{k: [] for k in keys}}
+        self.acc = {k: [] for k in keys}
+
+    def add(self, step: int, lr: float, bar, **vals):
+        for k, v in vals.items():
+            self.acc[k].append(v)
+        if (step + 1) % self.cfg.log_every == 0 or step + 1 == self.cfg.steps:
+            self.history["step"].append(step + 1)
+            self.history["lr"].append(lr)
+            for k in self.keys:
+                self.history[k].append(float(np.mean(self.acc[k])))
+                self.acc[k] = []
+            bar.set_postfix({k: f"{self.history[k][-1]:.4g}" for k in self.keys})
+
+
+def pretrain(vla: VLA, dataset: ChunkDataset, cfg: TrainConfig, fit_normalization: bool = True) -> dict[str, list]:
+    """Train the VLA on L_vla (flow matching) over `dataset` (all tasks' demos, language-conditioned).
+
+    `fit_normalization` sets the VLA's proprio/action statistics from the dataset first.
+    Returns history {"step", "lr", "loss", "grad_norm"} (means over each logging window).
+    """
+    set_seed(cfg.seed)
+    if fit_normalization:
+        vla.set_normalization(**normalization_stats(dataset.episodes))
+    vla.train()
+    opt = torch.optim.AdamW(_param_groups(vla, cfg.lr, cfg.weight_decay), lr=cfg.lr)
+    log = _Logger(cfg, ("loss", "grad_norm"))
+    bar = tqdm(range(cfg.steps), desc="pretrain VLA", disable=not cfg.progress)
+    batches = _batches(dataset, cfg, vla.device)
+    for step in bar:
+        f = lr_factor(step, cfg)
+        for g in opt.param_groups:
+            g["lr"] = g["peak_lr"] * f
+        loss = vla.vla_loss(next(batches))
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        gn = _clip(vla, cfg.grad_clip)
+        opt.step()
+        log.add(step, cfg.lr * f, bar, loss=loss.item(), grad_norm=gn)
+    return log.history
+
+
+def finetune_with_rl_token(vla: VLA, rl_token: RLToken, dataset: ChunkDataset, cfg: TrainConfig) -> dict[str, list]:
+    """Alg. 1 lines 2-3: minimize L_ro(phi) + alpha * L_vla(theta_vla) on one task's demos.
+
+    L_ro never reaches the VLA (z is detached for it). With alpha = 0 the VLA is frozen: it runs
+    under no_grad in eval mode and gets no optimizer. The VLA's normalization is kept as pretrained.
+    Returns history {"step", "lr", "loss", "loss_ro", "loss_vla"}.
+    """
+    set_seed(cfg.seed)
+    frozen = cfg.alpha == 0
+    groups = _param_groups(rl_token, cfg.rl_token_lr, cfg.weight_decay)
+    if not frozen:
+        groups += _param_groups(vla, cfg.lr, cfg.weight_decay)
+    opt = torch.optim.AdamW(groups, lr=cfg.rl_token_lr)
+    req = [p.requires_grad for p in vla.parameters()]
+    if frozen:
+        vla.requires_grad_(False)
+        vla.eval()
+    else:
+        vla.train()
+    rl_token.train()
+    log = _Logger(cfg, ("loss", "loss_ro", "loss_vla"))
+    bar = tqdm(range(cfg.steps), desc=f"finetune VLA + RL token (alpha={cfg.alpha})", disable=not cfg.progress)
+    batches = _batches(dataset, cfg, vla.device)
+    try:
+        for step in bar:
+            f = lr_factor(step, cfg)
+            for g in opt.param_groups:
+                g["lr"] = g["peak_lr"] * f
+            batch = next(batches)
+            with torch.set_grad_enabled(not frozen):
+                z = vla.embed(batch)
+            loss_ro = rl_token.loss(rl_token_inputs(vla, z, rl_token.config))
+            loss_vla = vla.vla_loss(batch, z=z) if not frozen else torch.zeros(())
+            loss = loss_ro + cfg.alpha * loss_vla
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            _clip(rl_token, cfg.grad_clip)
+            if not frozen:
+                _clip(vla, cfg.grad_clip)
+            opt.step()
+            log.add(step, cfg.rl_token_lr * f, bar, loss=loss.item(), loss_ro=loss_ro.item(), loss_vla=loss_vla.item())
+    finally:
+        for p, r in zip(vla.parameters(), req):
+            p.requires_grad_(r)
+    return log.history
+
+
+@torch.no_grad()
+def evaluate_rl_token(vla: VLA, rl_token: RLToken, dataset: ChunkDataset, n: int = 256, seed: int = 0) -> dict[str, float]:
+    """`RLToken.diagnostics` on n samples of `dataset` drawn with `seed` (e.g. held-out demos)."""
+    gen = torch.Generator().manual_seed(seed)
+    idx = torch.randperm(len(dataset), generator=gen)[: min(n, len(dataset))]
+    was = vla.training
+    vla.eval()
+    zs = []
+    for chunk in idx.split(64):
+        b = collate_chunks([dataset[int(i)] for i in chunk])
+        zs.append(rl_token_inputs(vla, vla.embed(b), rl_token.config))
+    vla.train(was)
+    return rl_token.diagnostics(torch.cat(zs), seed=seed)

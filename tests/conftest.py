@@ -1,0 +1,29 @@
+"""Shared test helpers. Tasks whose module is not written yet are skipped, not failed."""
+
+from __future__ import annotations
+
+import importlib
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import pytest  # noqa: E402
+
+from rlt.envs.registry import TASKS  # noqa: E402
+
+ALL_TASKS = sorted(TASKS)
+
+
+def require_task(task: str):
+    """The task's env class, or skip the test if the task's module does not exist yet.
+
+    Only a *missing* module skips; a module that exists but fails to import fails the test.
+    """
+    module, cls, _ = TASKS[task]
+    try:
+        mod = importlib.import_module(module)
+    except ModuleNotFoundError as e:
+        if e.name == module:
+            pytest.skip(f"{task}: {module} is not written yet")
+        raise
+    return getattr(mod, cls)

@@ -1,0 +1,384 @@
+"""Tests of the online RL core (rlt/rl): chunk replay, agent, ablation switches, determinism.
+
+Fast (a few seconds each, one thread), real training steps, asserted outcomes."""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+import pytest
+import torch
+
+from rlt.rl import ChunkReplayBuffer, RLTAgent, RLTConfig
+from rlt.rl.agent import drop_reference
+
+torch.set_num_threads(1)
+
+
+def tiny_cfg(**kw) -> RLTConfig:
+    base = dict(state_dim=6, action_dim=3, chunk=4, stride=2, gamma=0.9, hidden_dims=(32, 32),
+                batch_size=64, replay_capacity=1000, warmup_steps=0, seed=0)
+    base.update(kw)
+    return RLTConfig(**base)
+
+
+def filled_buffer(cfg: RLTConfig, n_episodes: int = 6, seed: int = 0) -> ChunkReplayBuffer:
+    rng = np.random.default_rng(seed)
+    buf = ChunkReplayBuffer(cfg.replay_capacity, cfg.state_dim, cfg.action_dim, cfg.chunk, cfg.stride, cfg.gamma)
+    for ep in range(n_episodes):
+        T = int(rng.integers(5, 25))
+        for t in range(T):
+            buf.add(rng.normal(size=cfg.state_dim), rng.uniform(-1, 1, cfg.action_dim),
+                    rng.uniform(-1, 1, cfg.action_dim), float(t == T - 1 and ep % 2 == 0),
+                    intervention=bool(rng.random() < 0.1))
+        buf.end_episode(rng.normal(size=cfg.state_dim), terminated=ep % 2 == 0, truncated=ep % 2 == 1,
+                        final_reference=rng.uniform(-1, 1, (cfg.chunk, cfg.action_dim)))
+    return buf
+
+
+# --- toy task: chunked TD3 beats a hesitant reference ---------------------------------------
+
+class PushToDepth:
+    """1-D 'insertion': depth p += 0.1 * a[0] per step; sparse +1 and termination once p >= 1;
+    time limit 60 steps; a[1] does nothing. Full push takes 8-10 steps."""
+
+    max_steps = 60
+
+    def __init__(self, rng):
+        self.rng = rng
+
+    def reset(self):
+        self.p, self.t = self.rng.uniform(0.0, 0.2), 0
+        return self.obs()
+
+    def obs(self):
+        return np.array([self.p, 1.0 - self.p, self.t / self.max_steps], np.float32)
+
+    def step(self, a):
+        self.p = float(np.clip(self.p + 0.1 * np.clip(a[0], -1, 1), -1, 2))
+        self.t += 1
+        success = self.p >= 1.0
+        return self.obs(), float(success), success, (not success) and self.t >= self.max_steps
+
+
+def hesitant_reference(C, rng):
+    """The 'VLA': a slow mean push (0.3) with heavy probing noise, open loop over the chunk."""
+    ref = np.stack([0.3 + 0.3 * rng.normal(size=C), 0.3 * rng.normal(size=C)], axis=1)
+    return np.clip(ref, -1, 1).astype(np.float32)
+
+
+def run_chunked_episode(env, C, rng, policy, buf=None, on_chunk_end=None):
+    """Alg. 1's inner loop in miniature: at each chunk boundary get a reference chunk, pick an
+    action chunk, execute it step by step, store every step, then do the owed updates."""
+    x, steps = env.reset(), 0
+    while True:
+        ref = hesitant_reference(C, rng)
+        chunk = policy(x, ref)
+        for k in range(C):
+            x_next, r, terminated, truncated = env.step(chunk[k])
+            steps += 1
+            if buf is not None:
+                buf.add(x, chunk[k], ref[k], r)
+            x = x_next
+            if terminated or truncated:
+                if buf is not None:
+                    buf.end_episode(x, terminated=terminated, truncated=truncated,
+                                    final_reference=hesitant_reference(C, rng))
+                return terminated, steps
+        if on_chunk_end is not None:
+            on_chunk_end()
+
+
+def evaluate(env, C, rng, policy, n=20):
+    res = [run_chunked_episode(env, C, rng, policy) for _ in range(n)]
+    return float(np.mean([r[0] for r in res])), float(np.mean([r[1] for r in res]))
+
+
+def test_chunked_td3_beats_hesitant_reference():
+    C = 5
+    cfg = RLTConfig(state_dim=3, action_dim=2, chunk=C, stride=2, gamma=0.95, hidden_dims=(64, 64),
+                    batch_size=128, replay_capacity=20_000, warmup_steps=300, seed=0)  # beta 0.1 default
+    rng = np.random.default_rng(0)
+    env = PushToDepth(rng)
+    buf = ChunkReplayBuffer(cfg.replay_capacity, cfg.state_dim, cfg.action_dim, C, cfg.stride, cfg.gamma)
+    agent = RLTAgent(cfg)
+    use_reference = lambda x, ref: ref  # noqa: E731
+    deterministic = lambda x, ref: agent.act(x, ref, deterministic=True)  # noqa: E731
+
+    ref_success, ref_steps = evaluate(env, C, rng, use_reference)
+    untrained_success, _ = evaluate(env, C, rng, deterministic)
+    while buf.num_steps < cfg.warmup_steps:  # warmup: the reference policy pre-fills the replay
+        run_chunked_episode(env, C, rng, use_reference, buf)
+    start = buf.num_added
+
+    def learn():
+        for _ in range(agent.updates_owed(buf.num_added - start)):
+            agent.update(buf.sample(cfg.batch_size, rng))
+
+    for _ in range(10):  # ~10 online episodes, ~500 updates
+        run_chunked_episode(env, C, rng, agent.act, buf, on_chunk_end=learn)
+        learn()
+    rl_success, rl_steps = evaluate(env, C, rng, deterministic)
+    print(f"reference: success {ref_success:.2f}, {ref_steps:.1f} steps; untrained actor success "
+          f"{untrained_success:.2f}; RL after {agent.num_critic_updates} updates: success {rl_success:.2f}, "
+          f"{rl_steps:.1f} steps")
+    assert ref_success >= 0.9 and untrained_success <= 0.2
+    assert rl_success >= 0.95
+    assert rl_steps < 0.6 * ref_steps
+
+
+# --- replay ----------------------------------------------------------------------------------
+
+def test_stride2_windows_returns_and_end_of_episode():
+    C, gamma = 4, 0.5
+    T = 11
+    x = lambda t: np.array([100.0 + t], np.float32)  # noqa: E731
+    a = lambda t: np.array([t / 100.0], np.float32)  # noqa: E731
+    ref = lambda t: np.array([-t / 100.0], np.float32)  # noqa: E731
+    rewards = np.zeros(T)
+    rewards[3], rewards[10] = 0.5, 1.0
+    final_ref = np.array([[7.0], [8.0], [9.0], [10.0]], np.float32)
+
+    for terminated in (True, False):
+        buf = ChunkReplayBuffer(100, 1, 1, C, 2, gamma)
+        written = [buf.add(x(t), a(t), ref(t), rewards[t]) for t in range(T)]
+        # a full window at t is written once x_{t+C} and ref_{t+C:t+2C} exist: after step t+2C-1
+        assert written == [0] * 7 + [1, 0, 1, 0]
+        assert buf.end_episode(np.array([999.0]), terminated=terminated, truncated=not terminated,
+                               final_reference=final_ref) == 4
+        assert len(buf) == 6 and buf.num_steps == T and buf.num_episodes == 1
+        d = buf.get(slice(0, 6))
+        np.testing.assert_array_equal(d["x"][:, 0], [100, 102, 104, 106, 108, 110])
+        np.testing.assert_array_equal(d["n_valid"], [4, 4, 4, 4, 3, 1])
+        np.testing.assert_array_equal(d["next_x"][:, 0], [104, 106, 108, 110, 999, 999])
+        np.testing.assert_allclose(d["discount"], gamma ** np.array([4, 4, 4, 4, 3, 1]))
+        # R = sum_k gamma^k r_{t+k}: r_3 = 0.5 is step 3 of window 0 and step 1 of window 2
+        np.testing.assert_allclose(d["reward"], [0.5 * 0.125, 0.5 * 0.5, 0, 0, 0.25 * 1.0, 1.0])
+        # actions: the executed steps, zero-padded past the end
+        np.testing.assert_allclose(d["action"][0, :, 0], [0, 0.01, 0.02, 0.03])
+        np.testing.assert_allclose(d["action"][4, :, 0], [0.08, 0.09, 0.10, 0.0])
+        np.testing.assert_allclose(d["action"][5, :, 0], [0.10, 0, 0, 0])
+        # references: per-step references, continued by the final reference chunk at x_T
+        np.testing.assert_allclose(d["reference"][4, :, 0], [-0.08, -0.09, -0.10, 7.0])
+        np.testing.assert_allclose(d["next_reference"][0, :, 0], [-0.04, -0.05, -0.06, -0.07])
+        np.testing.assert_allclose(d["next_reference"][3, :, 0], [-0.10, 7.0, 8.0, 9.0])
+        np.testing.assert_allclose(d["next_reference"][4, :, 0], [7.0, 8.0, 9.0, 10.0])
+        # only the transitions that reach x_T of a *terminated* episode stop bootstrapping
+        expected_terminal = [0, 0, 0, 0, 1, 1] if terminated else [0] * 6
+        np.testing.assert_array_equal(d["terminal"], expected_terminal)
+
+
+def test_end_episode_requires_a_reason_and_final_state_for_truncation():
+    buf = ChunkReplayBuffer(10, 2, 1, 4, 2, 0.9)
+    buf.add([0, 0], [0], [0], 0.0)
+    with pytest.raises(ValueError, match="exactly one"):
+        buf.end_episode([0, 0])
+    with pytest.raises(ValueError, match="final_x"):
+        buf.end_episode(None, truncated=True)
+    assert buf.end_episode(None, terminated=True) == 1  # no final reference: zeros
+    np.testing.assert_array_equal(buf.get(0)["next_reference"], 0)
+
+
+def test_capacity_is_fifo():
+    buf = ChunkReplayBuffer(5, 1, 1, 2, 2, 0.9)
+    for t in range(20):
+        buf.add([t], [0], [0], 0.0)
+    buf.end_episode([20], truncated=True)
+    assert len(buf) == 5 and buf.num_added == 10
+    assert sorted(buf.get(slice(0, 5))["x"][:, 0]) == [10, 12, 14, 16, 18]
+
+
+def test_intervention_stores_human_action_as_reference():
+    buf = ChunkReplayBuffer(100, 2, 2, 2, 2, 0.9)
+    human = np.array([0.7, -0.2])
+    buf.add([0, 0], [0.1, 0.1], [0.5, 0.5], 0.0)
+    buf.add([1, 1], human, [0.5, 0.5], 0.0, intervention=True)
+    buf.add([2, 2], [0.1, 0.1], [0.5, 0.5], 0.0)
+    buf.end_episode([3, 3], truncated=True)
+    assert buf.num_intervention_steps == 1
+    d = buf.get(0)
+    np.testing.assert_allclose(d["reference"], [[0.5, 0.5], human])  # ref <- a_human
+    np.testing.assert_allclose(d["action"], [[0.1, 0.1], human])
+    assert d["intervention"] == pytest.approx(0.5)
+    assert buf.get(1)["intervention"] == 0.0
+
+
+def test_buffer_state_dict_round_trip_is_exact():
+    cfg = tiny_cfg()
+    buf = filled_buffer(cfg)
+    rng = np.random.default_rng(0)
+    for t in range(9):  # leave an episode half-finished
+        buf.add(rng.normal(size=6), rng.uniform(-1, 1, 3), rng.uniform(-1, 1, 3), 0.0)
+    blob = io.BytesIO()
+    torch.save(buf.state_dict(), blob)
+    blob.seek(0)
+    restored = ChunkReplayBuffer(cfg.replay_capacity, 6, 3, cfg.chunk, cfg.stride, cfg.gamma)
+    restored.load_state_dict(torch.load(blob, weights_only=False))
+    assert len(restored) == len(buf) and restored.num_added == buf.num_added
+    for b in (buf, restored):  # finish the episode identically in both
+        b.add(np.ones(6), np.zeros(3), np.zeros(3), 1.0)
+        b.end_episode(np.ones(6), terminated=True)
+    full = slice(0, len(buf))
+    for k, v in buf.get(full).items():
+        np.testing.assert_array_equal(v, restored.get(full)[k], err_msg=k)
+    b1 = buf.sample(32, np.random.default_rng(5))
+    b2 = restored.sample(32, np.random.default_rng(5))
+    for k in b1:
+        assert torch.equal(b1[k], b2[k]), k
+    wrong = ChunkReplayBuffer(cfg.replay_capacity, 6, 3, cfg.chunk, 1, cfg.gamma)
+    with pytest.raises(ValueError, match="stride"):
+        wrong.load_state_dict(buf.state_dict())
+
+
+# --- agent -----------------------------------------------------------------------------------
+
+def test_reference_dropout_hits_half_of_each_actor_batch():
+    cfg = tiny_cfg(batch_size=256)
+    agent = RLTAgent(cfg)
+    buf = filled_buffer(cfg)
+    rng = np.random.default_rng(0)
+    zeroed = []
+
+    def spy(module, inputs):  # what the actor network really receives, in the actor update only
+        if torch.is_grad_enabled():
+            ref_part = inputs[0][:, cfg.state_dim:]
+            zeroed.append((ref_part == 0).all(dim=1).float().mean().item())
+
+    handle = agent.actor.net.register_forward_pre_hook(spy)
+    infos = [agent.update(buf.sample(cfg.batch_size, rng)) for _ in range(60)]
+    handle.remove()
+    assert len(zeroed) == 30  # one actor update per two critic updates
+    assert abs(np.mean(zeroed) - 0.5) < 0.05
+    reported = [i["actor/ref_dropped_frac"] for i in infos if "actor/ref_dropped_frac" in i]
+    np.testing.assert_allclose(reported, zeroed)
+    g = torch.Generator().manual_seed(0)
+    fr = np.mean([drop_reference(torch.ones(256, 4, 3), 0.5, g)[1].float().mean().item() for _ in range(200)])
+    assert abs(fr - 0.5) < 0.01
+
+
+def test_without_pass_through_actor_ignores_reference():
+    cfg = tiny_cfg(use_reference_in_actor=False)
+    agent = RLTAgent(cfg)
+    assert agent.actor.net[0].in_features == cfg.state_dim
+    x = np.random.default_rng(0).normal(size=(8, cfg.state_dim))
+    r1 = np.random.default_rng(1).uniform(-1, 1, (8, cfg.chunk, cfg.action_dim))
+    r2 = np.random.default_rng(2).uniform(-1, 1, (8, cfg.chunk, cfg.action_dim))
+    np.testing.assert_array_equal(agent.act(x, r1, deterministic=True), agent.act(x, r2, deterministic=True))
+    with_ref = RLTAgent(tiny_cfg())
+    assert not np.allclose(with_ref.act(x, r1, deterministic=True), with_ref.act(x, r2, deterministic=True))
+    agent.update(filled_buffer(cfg).sample(cfg.batch_size, np.random.default_rng(0)))  # still trains
+
+
+def _params(agent):
+    return [p.detach().clone() for m in (agent.actor, agent.critic, agent.critic_target) for p in m.parameters()]
+
+
+def test_same_seed_same_updates():
+    cfg = tiny_cfg()
+    buf = filled_buffer(cfg)
+    runs = []
+    for seed in (0, 0, 1):
+        agent = RLTAgent(tiny_cfg(seed=seed))
+        rng = np.random.default_rng(0)
+        infos = [agent.update(buf.sample(cfg.batch_size, rng)) for _ in range(5)]
+        runs.append((infos, _params(agent), agent.act(np.zeros(6), np.zeros((4, 3)))))
+    assert runs[0][0] == runs[1][0]
+    assert all(torch.equal(p, q) for p, q in zip(runs[0][1], runs[1][1]))
+    np.testing.assert_array_equal(runs[0][2], runs[1][2])
+    assert runs[0][0] != runs[2][0]
+
+
+def test_agent_kill_and_resume_gives_identical_next_updates():
+    cfg = tiny_cfg()
+    buf = filled_buffer(cfg)
+    rng = np.random.default_rng(0)
+    agent = RLTAgent(cfg)
+    for _ in range(3):  # odd count: the next update is an actor update
+        agent.update(buf.sample(cfg.batch_size, rng))
+    agent.act(np.zeros(6), np.zeros((4, 3)))
+    blob = io.BytesIO()
+    torch.save(agent.state_dict(), blob)
+    blob.seek(0)
+    resumed = RLTAgent(tiny_cfg(seed=123))  # different init; everything must come from the checkpoint
+    with pytest.raises(ValueError, match="seed"):
+        resumed.load_state_dict(agent.state_dict())
+    resumed = RLTAgent(cfg)
+    resumed.load_state_dict(torch.load(blob, weights_only=False))
+    batches = [buf.sample(cfg.batch_size, rng) for _ in range(3)]
+    infos_a = [agent.update(b) for b in batches]
+    infos_b = [resumed.update(b) for b in batches]
+    assert infos_a == infos_b and "actor/loss" in infos_a[0]
+    assert all(torch.equal(p, q) for p, q in zip(_params(agent), _params(resumed)))
+    np.testing.assert_array_equal(agent.act(np.ones(6), np.zeros((4, 3))), resumed.act(np.ones(6), np.zeros((4, 3))))
+
+
+def test_actor_every_second_critic_update_and_targets_move_slowly():
+    cfg = tiny_cfg(tau=0.01)
+    agent = RLTAgent(cfg)
+    buf = filled_buffer(cfg)
+    rng = np.random.default_rng(0)
+    before = [p.clone() for p in agent.critic_target.parameters()]
+    infos = [agent.update(buf.sample(cfg.batch_size, rng)) for _ in range(4)]
+    assert ["actor/loss" in i for i in infos] == [False, True, False, True]
+    assert agent.num_critic_updates == 4 and agent.num_actor_updates == 2
+    for p0, tp, p in zip(before, agent.critic_target.parameters(), agent.critic.parameters()):
+        assert (tp - p0).abs().max() <= (p - p0).abs().max() + 1e-7  # lags the online critic
+    assert agent.updates_owed(10) == cfg.utd_ratio * 10 - 4
+    assert RLTConfig().updates_per_chunk_step == 25  # the paper's G at C=10, stride 2, UTD 5
+
+
+def test_nan_loss_raises_floating_point_error():
+    cfg = tiny_cfg()
+    agent = RLTAgent(cfg)
+    batch = filled_buffer(cfg).sample(cfg.batch_size, np.random.default_rng(0))
+    batch["reward"][3] = float("nan")
+    before = _params(agent)
+    with pytest.raises(FloatingPointError, match="critic loss"):
+        agent.update(batch)
+    assert all(torch.equal(p, q) for p, q in zip(before, _params(agent)))  # nothing was stepped
+
+
+def test_bf16_autocast_losses_close_to_fp32():
+    cfg = tiny_cfg(hidden_dims=(64, 64), batch_size=256)
+    buf = filled_buffer(cfg)
+    out = {}
+    for bf16 in (False, True):
+        agent = RLTAgent(tiny_cfg(hidden_dims=(64, 64), batch_size=256, bf16_autocast=bf16))
+        rng = np.random.default_rng(0)
+        out[bf16] = [agent.update(buf.sample(256, rng)) for _ in range(6)]
+    for i32, i16 in zip(out[False], out[True]):
+        for k in ("critic/loss", "actor/loss"):
+            if k in i32:
+                assert i16[k] == pytest.approx(i32[k], rel=0.02, abs=0.005), k
+
+
+def test_config_validation_names_the_field():
+    with pytest.raises(ValueError, match="chunk"):
+        RLTConfig(chunk=0)
+    with pytest.raises(ValueError, match="reference_dropout"):
+        RLTConfig(reference_dropout=1.5)
+    with pytest.raises(ValueError, match="bc_reduction"):
+        RLTConfig(bc_reduction="l1")
+    with pytest.raises(ValueError, match="stride"):
+        RLTConfig(chunk=1)  # stride 2 > chunk 1: the w/o-chunk ablation must also set stride=1
+    with pytest.raises(ValueError, match="unknown key"):
+        RLTConfig.from_dict({"betta": 0.1})
+    assert RLTConfig.from_dict(RLTConfig(hidden_dims=(512, 512, 512)).to_dict()).hidden_dims == (512, 512, 512)
+
+
+@pytest.mark.parametrize("overrides", [
+    {"beta": 0.0},  # w/o BC
+    {"chunk": 1, "stride": 1},  # w/o chunk
+    {"use_reference_in_actor": False},  # w/o pass-through
+    {"hidden_layer_norm": True, "input_layer_norm": False, "bc_reduction": "sum"},
+    {"target_noise_std": 0.0, "reference_dropout": 0.0, "critic_updates_per_actor_update": 1},
+], ids=["no_bc", "no_chunk", "no_pass_through", "norms", "no_noise"])
+def test_ablation_configs_train(overrides):
+    cfg = tiny_cfg(**overrides)
+    buf = filled_buffer(cfg)
+    agent = RLTAgent(cfg)
+    rng = np.random.default_rng(0)
+    infos = [agent.update(buf.sample(cfg.batch_size, rng)) for _ in range(4)]
+    assert all(np.isfinite(v) for i in infos for v in i.values())
+    assert agent.act(np.zeros(cfg.state_dim), np.zeros((cfg.chunk, cfg.action_dim))).shape == (cfg.chunk, cfg.action_dim)
