@@ -27,7 +27,8 @@ class VLAPolicy:
     so a rollout is reproducible.
     """
 
-    def __init__(self, vla: VLA, execute_steps: int = 20, num_flow_steps: int | None = None, seed: int = 0):
+    def __init__(self, vla: VLA, execute_steps: int = 20, num_flow_steps: int | None = None, seed: int = 0,
+                 instruction: str = ""):
         if not 1 <= execute_steps <= vla.config.chunk_size:
             raise ValueError(f"execute_steps must be in [1, {vla.config.chunk_size}], got {execute_steps}")
         self.vla = vla.eval()
@@ -37,6 +38,7 @@ class VLAPolicy:
         self.chunk: np.ndarray | None = None
         self.index = 0
         self.num_replans = 0
+        self.instruction = instruction  # default for act(obs): the env's task instruction
 
     def reset(self, seed: int | None = None) -> None:
         """Drop the current chunk (start of an episode); optionally re-seed the flow noise."""
@@ -54,10 +56,11 @@ class VLAPolicy:
         chunk = self.vla.sample_chunk(obs_to_batch(obs, instruction), noise=noise, num_steps=self.num_flow_steps)
         return chunk[0].cpu().numpy().astype(np.float32)
 
-    def act(self, obs, instruction: str) -> np.ndarray:
+    def act(self, obs, instruction: str | None = None) -> np.ndarray:
         """Next action (action_dim,) float32 in [-1, 1]; re-plans every `execute_steps` calls."""
         if self.chunk is None or self.index >= self.execute_steps:
-            self.chunk, self.index = self.reference_chunk(obs, instruction), 0
+            text = self.instruction if instruction is None else instruction
+            self.chunk, self.index = self.reference_chunk(obs, text), 0
             self.num_replans += 1
         a = self.chunk[self.index]
         self.index += 1

@@ -51,7 +51,10 @@ class EthernetEnv(BimanualEnv):
       {hole}
       <site name="port_mouth" pos="0 0 {PORT_TOP}" size="0.002" rgba="0 1 0 0.5" group="3"/>
       <body name="latch" pos="0 {latch_y} {PORT_TOP - LATCH_DEPTH}">
-        <joint name="latch" type="slide" axis="0 1 0" range="0 0.002" stiffness="2500" springref="-0.002" damping="2" armature="0.01" solreflimit="0.004 1"/>
+        <!-- Stiff enough that only a decisive push passes: with the hand drive measured at ~120 N/mm
+             of lead, commanded steps <= 0.5 of max stall on it and >= 0.8 pass (seed 3, no noise).
+             The armature keeps the stiff spring stable at the 2 ms timestep. -->
+        <joint name="latch" type="slide" axis="0 1 0" range="0 0.002" stiffness="45000" springref="-0.002" damping="20" armature="0.5" solreflimit="0.004 1"/>
         <geom name="latch" type="capsule" class="fixture" fromto="{-PLUG_HX} 0 0 {PLUG_HX} 0 0" size="{LATCH_R}" rgba="0.9 0.6 0.1 1" mass="0.005"/>
       </body>
     </body>
@@ -66,7 +69,7 @@ class EthernetEnv(BimanualEnv):
       <site name="plug_grasp" pos="0 0 {PLUG_HZ - 0.005}" size="0.002" group="3"/>
       <site name="plug_tip" pos="0 0 {-PLUG_HZ}" size="0.002" group="3"/>
     </body>"""
-        equality = '<weld name="plug_grasp" body1="right_hand" body2="plug" active="false" solref="0.005 1"/>'
+        equality = '<weld name="plug_grasp" body1="right_hand" body2="plug" active="false" solref="0.005 1" solimp="0.99 0.999 0.001"/>'
         return scene.TaskXml(worldbody=worldbody, equality=equality)
 
     def grasp_width(self, body: str) -> float:
