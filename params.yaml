@@ -12,3 +12,36 @@ generate_demos:  # rlt.data.collect.DemosConfig
   # Overrides of rlt.envs.teleop.TeleopConfig (the operator's own defaults apply otherwise),
   # e.g. noise_std, contact_speed, probe_prob, max_probes, pause_prob.
   teleop: {}
+
+pretrain_vla:  # rlt.vla.recipes.PretrainConfig
+  tasks: [ethernet, charger, screw, zip_tie]  # multi-task, language-conditioned generalist
+  model: {}  # rlt.vla.model.VLAConfig overrides (defaults: d=128, 4 layers, 64x64, H=50, 10 flow steps)
+  train:  # rlt.vla.train.TrainConfig
+    steps: 1500
+    batch_size: 32
+    lr: 0.0003
+    seed: 0
+    log_every: 50
+    progress: true
+  threads: 2
+
+finetune_vla:  # rlt.vla.recipes.FinetuneConfig (per task; Alg. 1 lines 1-3)
+  rl_token: {}  # rlt.rl_token.model.RLTokenConfig overrides (defaults: 2+2 layers, width 128, context dropout 0.9)
+  train:
+    steps: 600  # paper: 2000-10000 on real robot data; sized for 2 CPU cores here
+    batch_size: 32
+    lr: 0.0001
+    rl_token_lr: 0.0003
+    alpha: 1.0  # weight of L_vla (0 = VLA frozen, only the RL token trains)
+    seed: 0
+    log_every: 50
+    progress: true
+  heldout_frac: 0.1  # demo episodes held out for the RL-token diagnostics
+  diagnostics_samples: 512
+  threads: 2
+
+eval_base:  # rlt.eval.vla_eval.EvalBaseConfig
+  episodes_critical: 50  # paper: 50 evaluation episodes per task
+  episodes_full: 20
+  execute_steps: 20  # chunk prefix executed open loop before re-planning
+  workers: 2

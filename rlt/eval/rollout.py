@@ -17,7 +17,7 @@ EVAL_SEED_OFFSET = 1_000_000  # evaluation seeds never overlap demo/training see
 
 
 class Policy(Protocol):
-    def reset(self) -> None: ...
+    def reset(self, seed: int | None = None) -> None: ...
 
     def act(self, obs: dict) -> np.ndarray: ...
 
@@ -30,7 +30,7 @@ def run_episode(env: BimanualEnv, policy: Policy, seed: int, setting: str | None
     """One episode; returns success, steps, robot seconds, critical-phase seconds, wall seconds."""
     options = {"setting": setting} if setting else None
     obs, info = env.reset(seed=seed, options=options)
-    policy.reset()
+    policy.reset(seed=seed)  # the policy's own noise is seeded per episode: reproducible in any order
     t0 = time.perf_counter()
     steps = critical_steps = 0
     terminated = truncated = False

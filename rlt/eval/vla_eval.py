@@ -1,0 +1,72 @@
+"""Evaluate a VLA checkpoint as a closed-loop policy (the base policy of every experiment).
+
+Episodes are independent, so they are spread over worker processes (one torch thread and one
+MuJoCo renderer each): on this 2-core machine two workers halve the wall time. Every episode
+is seeded (env reset and the policy's flow noise), so rows are identical for any worker count.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+from dataclasses import dataclass
+
+from rlt.envs.registry import make_env
+from rlt.eval.rollout import evaluate, eval_seeds
+
+SETTING_SEED_BASE = {"critical": 0, "full": 100_000}
+
+
+@dataclass
+class EvalBaseConfig:
+    """`eval_base` section of params.yaml."""
+
+    episodes_critical: int = 50  # evaluation episodes from the critical-phase reset (paper: 50)
+    episodes_full: int = 20  # evaluation episodes from the full-task (home) reset
+    execute_steps: int = 20  # chunk prefix executed open loop before re-planning (paper: e.g. 20)
+    workers: int = 2  # parallel evaluation processes
+
+    def __post_init__(self):
+        if self.episodes_critical < 0 or self.episodes_full < 0:
+            raise ValueError("episodes_critical and episodes_full must be >= 0")
+        if not 1 <= self.execute_steps <= 50:
+            raise ValueError(f"execute_steps must be in [1, 50], got {self.execute_steps}")
+        if self.workers < 1:
+            raise ValueError(f"workers must be >= 1, got {self.workers}")
+
+    def episodes(self, setting: str) -> int:
+        return self.episodes_critical if setting == "critical" else self.episodes_full
+
+
+def _worker(args) -> list[dict]:
+    vla_path, task, setting, seeds, execute_steps, labels = args
+    import torch
+
+    from rlt.vla.checkpoint import load_vla
+    from rlt.vla.policy import VLAPolicy
+
+    torch.set_num_threads(1)
+    vla = load_vla(vla_path, device="cpu")
+    env = make_env(task, setting, image_size=vla.config.image_size, render=True)
+    policy = VLAPolicy(vla, execute_steps=execute_steps, instruction=env.instruction)
+    with torch.no_grad():
+        rows = evaluate(env, policy, seeds, **labels)
+    env.close()
+    return rows
+
+
+def evaluate_vla(vla_path: str, task: str, setting: str, n_episodes: int, execute_steps: int = 20,
+                 workers: int = 2, method: str = "base") -> list[dict]:
+    """Per-episode rows of the VLA at `vla_path` on `n_episodes` fixed evaluation seeds."""
+    seeds = eval_seeds(n_episodes, SETTING_SEED_BASE[setting])
+    labels = {"task": task, "method": method, "setting": setting}
+    shards = [seeds[i::workers] for i in range(workers) if seeds[i::workers]]
+    jobs = [(str(vla_path), task, setting, s, execute_steps, labels) for s in shards]
+    if len(jobs) <= 1:
+        parts = [_worker(j) for j in jobs]
+    else:
+        with mp.get_context("spawn").Pool(len(jobs)) as pool:
+            parts = pool.map(_worker, jobs)
+    rows = sorted((r for p in parts for r in p), key=lambda r: r["seed"])
+    for i, r in enumerate(rows):
+        r["episode"] = i
+    return rows

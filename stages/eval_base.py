@@ -1,0 +1,59 @@
+"""Stage eval_base: the fine-tuned base VLA on fixed seeded episodes of one task.
+
+    python stages/eval_base.py --task ethernet [--params params.yaml]
+
+Writes reports/base/<task>/episodes.parquet (one row per episode) and
+reports/base/<task>/metrics.json (success rate, throughput per 10 min, mean steps per setting).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import click
+import pandas as pd
+
+from _common import load_params, require_files, write_json
+from rlt.envs.base import SETTINGS
+from rlt.envs.registry import TASKS
+from rlt.eval.metrics import summarize
+from rlt.eval.vla_eval import EvalBaseConfig, evaluate_vla
+
+
+@click.command()
+@click.option("--task", required=True, type=click.Choice(sorted(TASKS)))
+@click.option("--params", "params_path", default="params.yaml", show_default=True, type=click.Path(dir_okay=False))
+@click.option("--vla-dir", default="data/vla", show_default=True, type=click.Path(file_okay=False))
+@click.option("--report-dir", default="reports/base", show_default=True, type=click.Path(file_okay=False))
+def main(task: str, params_path: str, vla_dir: str, report_dir: str) -> None:
+    """Evaluate the task's fine-tuned VLA (critical-phase and full-task settings)."""
+    cfg = load_params(params_path, "eval_base", EvalBaseConfig)
+    vla_path = Path(vla_dir) / f"{task}.pt"
+    require_files(vla_path)
+    t0 = time.perf_counter()
+    rows = []
+    for setting in SETTINGS:
+        n = cfg.episodes(setting)
+        if n:
+            rows += evaluate_vla(str(vla_path), task, setting, n, cfg.execute_steps, cfg.workers)
+            click.echo(f"eval_base {task}/{setting}: {sum(r['success'] for r in rows if r['setting'] == setting)}"
+                       f"/{n} successes", err=True)
+    df = pd.DataFrame(rows)
+    out = Path(report_dir) / task
+    out.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=out, suffix=".parquet.tmp")
+    os.close(fd)
+    df.to_parquet(tmp, index=False)
+    os.replace(tmp, out / "episodes.parquet")
+    summary = summarize(df)
+    write_json(out / "metrics.json", {"task": task, "vla": str(vla_path), "execute_steps": cfg.execute_steps,
+                                      "wall_seconds": round(time.perf_counter() - t0, 1),
+                                      "settings": {r["setting"]: r for r in summary.to_dict("records")}})
+    click.echo(summary.to_string(index=False), err=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,36 @@
+"""Stage pretrain_vla: one generalist VLA on all tasks' demos (multi-task, language-conditioned).
+
+    python stages/pretrain_vla.py [--params params.yaml]
+
+Writes data/vla/base.pt, reports/vla/pretrain.json and reports/vla/pretrain_loss.csv.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from _common import load_params, require_files, write_history_csv, write_json
+from rlt.vla.recipes import PretrainConfig, run_pretrain
+
+
+@click.command()
+@click.option("--params", "params_path", default="params.yaml", show_default=True, type=click.Path(dir_okay=False))
+@click.option("--demos", "demo_root", default="data/demos", show_default=True, type=click.Path(file_okay=False))
+@click.option("--out", "out_path", default="data/vla/base.pt", show_default=True, type=click.Path(dir_okay=False))
+@click.option("--report-dir", default="reports/vla", show_default=True, type=click.Path(file_okay=False))
+def main(params_path: str, demo_root: str, out_path: str, report_dir: str) -> None:
+    """Pretrain the base VLA with flow matching on every task's demonstrations."""
+    cfg = load_params(params_path, "pretrain_vla", PretrainConfig)
+    require_files(*(Path(demo_root) / t / "meta" / "info.json" for t in cfg.tasks))
+    Path(out_path).parent.mkdir(parents=True, exist_ok=True)
+    report, history = run_pretrain(cfg, demo_root, out_path)
+    write_json(Path(report_dir) / "pretrain.json", report)
+    write_history_csv(Path(report_dir) / "pretrain_loss.csv", history)
+    click.echo(f"pretrain_vla: {report['frames']} frames, loss {report['loss_first']:.3f} -> "
+               f"{report['loss_final']:.3f} in {report['wall_seconds']} s", err=True)
+
+
+if __name__ == "__main__":
+    main()
