@@ -1,0 +1,114 @@
+"""The VLA stages end to end on a tiny config: demos -> pretrain -> finetune + RL token -> eval."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import torch
+import yaml
+from click.testing import CliRunner
+
+from rlt.vla.checkpoint import CheckpointMismatchError, load_rl_token, load_vla, load_vla_and_rl_token
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "stages"))
+
+TINY_MODEL = {"image_size": 32, "d_model": 32, "n_layers": 1, "n_heads": 2, "expert_d_model": 32,
+              "expert_layers": 1, "expert_heads": 2, "stem_channels": 8, "num_flow_steps": 2}
+PARAMS = {
+    "generate_demos": {"tasks": ["ethernet"], "seed": 0, "image_size": 32, "episodes_critical": 2,
+                       "episodes_full": 0, "stats_episodes": 1},
+    "pretrain_vla": {"tasks": ["ethernet"], "model": TINY_MODEL, "threads": 1,
+                     "train": {"steps": 4, "batch_size": 4, "log_every": 2, "progress": False}},
+    "finetune_vla": {"rl_token": {"width": 32, "token_dim": 16, "n_heads": 2, "enc_layers": 1, "dec_layers": 1},
+                     "train": {"steps": 3, "batch_size": 4, "log_every": 1, "progress": False},
+                     "heldout_frac": 0.5, "diagnostics_samples": 8, "threads": 1},
+    "eval_base": {"episodes_critical": 2, "episodes_full": 0, "execute_steps": 10, "workers": 1},
+}
+
+
+def invoke(main, args):
+    result = CliRunner().invoke(main, args, catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    return result
+
+
+@pytest.fixture(scope="module")
+def pipeline(tmp_path_factory):
+    import finetune_vla
+    import generate_demos
+    import pretrain_vla
+
+    tmp = tmp_path_factory.mktemp("vla_pipeline")
+    params = tmp / "params.yaml"
+    params.write_text(yaml.safe_dump(PARAMS))
+    p = ["--params", str(params)]
+    invoke(generate_demos.main, ["--task", "ethernet", *p, "--out-dir", str(tmp / "demos"),
+                                 "--report-dir", str(tmp / "rep"), "--no-progress"])
+    invoke(pretrain_vla.main, [*p, "--demos", str(tmp / "demos"), "--out", str(tmp / "vla" / "base.pt"),
+                               "--report-dir", str(tmp / "rep")])
+    invoke(finetune_vla.main, ["--task", "ethernet", *p, "--base", str(tmp / "vla" / "base.pt"),
+                               "--demos", str(tmp / "demos"), "--out-dir", str(tmp / "vla"),
+                               "--report-dir", str(tmp / "rep")])
+    return tmp, params
+
+
+def test_pretrain_and_finetune_write_checkpoints_and_reports(pipeline):
+    tmp, _ = pipeline
+    pre = json.loads((tmp / "rep" / "pretrain.json").read_text())
+    assert pre["steps"] == 4 and pre["frames"] > 0 and pre["vla_hash"] == load_vla(tmp / "vla" / "base.pt").checkpoint_hash
+    assert (tmp / "rep" / "pretrain_loss.csv").read_text().startswith("step,")
+    m = json.loads((tmp / "rep" / "ethernet" / "metrics.json").read_text())
+    assert m["base_vla_hash"] == pre["vla_hash"] and m["heldout_episodes"] == 1
+    for k in ("no_ctx/loss_true", "no_ctx/loss_zero", "no_ctx/loss_shuffled"):
+        assert k in m["diagnostics"]
+    vla, tok = load_vla_and_rl_token(tmp / "vla" / "ethernet.pt", tmp / "vla" / "ethernet_rl_token.pt")
+    assert tok.vla_hash == vla.checkpoint_hash == m["vla_hash"]
+    # The RL token refuses the base VLA: it was trained against the fine-tuned one.
+    with pytest.raises(CheckpointMismatchError):
+        load_rl_token(tmp / "vla" / "ethernet_rl_token.pt", vla=load_vla(tmp / "vla" / "base.pt"))
+
+
+def test_checkpoint_round_trip_is_bit_identical(pipeline):
+    tmp, _ = pipeline
+    a, b = load_vla(tmp / "vla" / "ethernet.pt", "cpu"), load_vla(tmp / "vla" / "ethernet.pt", "cpu")
+    for (ka, va), (kb, vb) in zip(a.state_dict().items(), b.state_dict().items()):
+        assert ka == kb and torch.equal(va, vb)
+
+
+def test_eval_base_writes_episode_rows(pipeline):
+    import eval_base
+
+    tmp, params = pipeline
+    invoke(eval_base.main, ["--task", "ethernet", "--params", str(params), "--vla-dir", str(tmp / "vla"),
+                            "--report-dir", str(tmp / "base")])
+    df = pd.read_parquet(tmp / "base" / "ethernet" / "episodes.parquet")
+    assert len(df) == 2 and set(df["setting"]) == {"critical"} and (df["method"] == "base").all()
+    assert {"success", "steps", "seconds", "seed"} <= set(df.columns)
+    m = json.loads((tmp / "base" / "ethernet" / "metrics.json").read_text())
+    assert m["settings"]["critical"]["episodes"] == 2
+
+
+def test_pretrain_stops_on_params_typo_before_work(tmp_path):
+    import pretrain_vla
+
+    params = tmp_path / "params.yaml"
+    params.write_text(yaml.safe_dump({"pretrain_vla": {"train": {"stpes": 3}}}))
+    result = CliRunner().invoke(pretrain_vla.main, ["--params", str(params), "--demos", str(tmp_path / "none"),
+                                                    "--out", str(tmp_path / "base.pt")])
+    assert result.exit_code != 0 and "stpes" in result.output
+    assert not (tmp_path / "base.pt").exists()
+
+
+def test_pretrain_names_missing_demos(tmp_path):
+    import pretrain_vla
+
+    params = tmp_path / "params.yaml"
+    params.write_text(yaml.safe_dump({"pretrain_vla": {"tasks": ["ethernet"]}}))
+    result = CliRunner().invoke(pretrain_vla.main, ["--params", str(params), "--demos", str(tmp_path / "none"),
+                                                    "--out", str(tmp_path / "base.pt")])
+    assert result.exit_code != 0 and "missing input" in result.output and "ethernet" in result.output
