@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import random
 from typing import Any, Mapping, TypeVar
@@ -30,14 +29,11 @@ def num_params(module: torch.nn.Module, trainable_only: bool = False) -> int:
 
 
 def config_from_dict(cls: type[T], d: Mapping[str, Any]) -> T:
-    """Build dataclass `cls` from a mapping; an unknown key is an error that names it."""
-    if not isinstance(d, Mapping):
-        raise TypeError(f"{cls.__name__}: expected a mapping, got {type(d).__name__}")
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(d) - names)
-    if unknown:
-        raise ValueError(f"{cls.__name__}: unknown config key(s) {unknown}; valid keys are {sorted(names)}")
-    return cls(**d)
+    """Build dataclass `cls` from a mapping (rlt.config's typed parser: unknown keys and wrong
+    types are errors naming the key)."""
+    from rlt.config import from_dict
+
+    return from_dict(cls, d, where=cls.__name__)
 
 
 def state_dict_hash(state_dict: Mapping[str, torch.Tensor]) -> str:

@@ -106,12 +106,10 @@ class RLTConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "RLTConfig":
-        """Build from a params dict; an unknown key is an error that names it."""
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"RLTConfig: unknown key(s) {unknown}; known keys: {sorted(known)}")
-        return cls(**d)
+        """Build from a params dict; an unknown key or a wrong type is an error that names it."""
+        from rlt.utils import config_from_dict
+
+        return config_from_dict(cls, d)
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
