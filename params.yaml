@@ -9,6 +9,7 @@ generate_demos:  # rlt.data.collect.DemosConfig
   episodes_full: 10  # successful demos saved from the full-task (home) reset
   stats_episodes: 50  # unrendered teleop episodes per setting for the teleop statistics
   max_attempts_factor: 3.0  # stop after this many x the requested demos (failed takes are discarded)
+  workers: 2  # episode processes; outputs are identical for any value
   # Overrides of rlt.envs.teleop.TeleopConfig (the operator's own defaults apply otherwise),
   # e.g. noise_std, contact_speed, probe_prob, max_probes, pause_prob.
   teleop: {}

@@ -229,3 +229,20 @@ def test_generate_demos_help():
 
     result = CliRunner().invoke(generate_demos.main, ["--help"])
     assert result.exit_code == 0 and "--task" in result.output
+
+
+def test_generate_demos_is_identical_for_any_worker_count(tmp_path):
+    """Episodes run on worker processes in seed order: one or two workers save the same demos."""
+    from rlt.data.collect import generate_demos
+
+    cfg = {**TINY, "episodes_full": 0, "stats_episodes": 1, "episodes_critical": 2}
+    reports = {}
+    for workers in (1, 2):
+        config = from_dict(DemosConfig, {**cfg, "workers": workers})
+        reports[workers] = generate_demos("ethernet", config, tmp_path / f"w{workers}")
+    a, b = (tmp_path / f"w{w}" / "data" for w in (1, 2))
+    files = sorted(p.name for p in a.iterdir())
+    assert files == sorted(p.name for p in b.iterdir()) and len(files) == 2
+    for name in files:
+        assert (a / name).read_bytes() == (b / name).read_bytes()
+    assert reports[1]["settings"] == reports[2]["settings"]

@@ -13,6 +13,7 @@ so the statistics are measured on episodes the VLA never sees.
 
 from __future__ import annotations
 
+import multiprocessing as mp
 import time
 import warnings
 import zlib
@@ -25,7 +26,7 @@ import numpy as np
 from rlt.config import to_dict
 from rlt.data.demos import DatasetWriter, EpisodeData
 from rlt.envs.base import CAMERAS, SETTINGS, BimanualEnv
-from rlt.envs.registry import TASKS, make_env, make_teleop
+from rlt.envs.registry import TASKS, env_class, make_env, make_teleop
 from rlt.envs.teleop import TeleopConfig
 
 PURPOSES = ("stats", "demos")
@@ -42,6 +43,7 @@ class DemosConfig:
     episodes_full: int = 10  # successful demos to save from the full-task (home) reset
     stats_episodes: int = 50  # teleop-statistics episodes per setting (not rendered, not saved)
     max_attempts_factor: float = 3.0  # give up after this many x the requested demo episodes
+    workers: int = 2  # episode processes (rendering dominates: two cores halve the wall time)
     teleop: TeleopConfig = field(default_factory=TeleopConfig)  # overrides of the operator's defaults
 
     def __post_init__(self):
@@ -51,6 +53,8 @@ class DemosConfig:
         for k in ("episodes_critical", "episodes_full", "stats_episodes"):
             if getattr(self, k) < 0:
                 raise ValueError(f"{k} must be >= 0, got {getattr(self, k)}")
+        if self.workers < 1:
+            raise ValueError(f"workers must be >= 1, got {self.workers}")
         if self.max_attempts_factor < 1.0:
             raise ValueError(f"max_attempts_factor must be >= 1, got {self.max_attempts_factor}")
         if not 16 <= self.image_size <= 512:
@@ -143,6 +147,41 @@ def run_teleop_episode(env: BimanualEnv, teleop_config: TeleopConfig, env_seed: 
                          retreats=tel.stats.retreats, pauses=tel.stats.pauses, dt=env.dt, frames=frames)
 
 
+_WORKER_ENVS: dict[tuple, BimanualEnv] = {}
+
+
+def _episode_job(args) -> EpisodeResult:
+    """One teleop episode in a worker process (envs are built once per process and reused)."""
+    task, setting, image_size, render, teleop_config, env_seed, teleop_seed, record = args
+    key = (task, setting, image_size, render)
+    if key not in _WORKER_ENVS:
+        _WORKER_ENVS[key] = make_env(task, setting, image_size=image_size, render=render)
+    return run_teleop_episode(_WORKER_ENVS[key], teleop_config, env_seed, teleop_seed, record=record)
+
+
+class EpisodeRunner:
+    """Runs batches of seeded episodes, in order, on `workers` processes (or inline for 1).
+
+    Results come back in seed order whatever the worker count, so outputs are identical for
+    any `workers` value.
+    """
+
+    def __init__(self, workers: int):
+        self.workers = workers
+        self._pool = mp.get_context("spawn").Pool(workers) if workers > 1 else None
+
+    def run(self, jobs: list[tuple]) -> list[EpisodeResult]:
+        if self._pool is None:
+            return [_episode_job(j) for j in jobs]
+        return self._pool.map(_episode_job, jobs, chunksize=1)
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.terminate()
+            self._pool.join()
+        _WORKER_ENVS.clear()
+
+
 def teleop_statistics(results: list[EpisodeResult]) -> dict:
     """Success rate and speed/hesitation statistics of a list of teleop episodes.
 
@@ -178,39 +217,46 @@ def generate_demos(task: str, config: DemosConfig, out_dir: Path | str,
     """
     t0 = time.perf_counter()
     report: dict = {"task": task, "seed": config.seed, "settings": {}}
-    for setting in SETTINGS:
-        env = make_env(task, setting, render=False)  # ~0.5 ms/step: statistics are cheap
-        results = []
-        for env_seed, teleop_seed in episode_seeds(config.seed, task, setting, "stats", config.stats_episodes):
-            results.append(run_teleop_episode(env, config.teleop, env_seed, teleop_seed))
-            if progress:
-                progress("stats", results[-1])
-        report["instruction"] = env.instruction
-        report["settings"][setting] = {"time_limit_seconds": env.time_limit_steps * env.dt,
-                                       **teleop_statistics(results)}
-        env.close()
-
+    runner = EpisodeRunner(config.workers)
     writer = None
     try:
         for setting in SETTINGS:
-            env = make_env(task, setting, image_size=config.image_size, render=True)
+            # Statistics: unrendered (~0.5 ms/step), so cheap.
+            seeds = episode_seeds(config.seed, task, setting, "stats", config.stats_episodes)
+            results = runner.run([(task, setting, config.image_size, False, config.teleop, e, t, False)
+                                  for e, t in seeds])
+            if progress:
+                for r in results:
+                    progress("stats", r)
+            env = env_class(task)(setting=setting, render=False)
+            report["instruction"] = env.instruction
+            report["settings"][setting] = {"time_limit_seconds": env.time_limit_steps * env.dt,
+                                           **teleop_statistics(results)}
             if writer is None:
                 writer = DatasetWriter(out_dir, task, env.instruction, fps=1.0 / env.dt, image_size=config.image_size)
+            env.close()
+
+        for setting in SETTINGS:
             want = config.demo_episodes(setting)
             saved = attempts = frames = 0
-            for env_seed, teleop_seed in episode_seeds(config.seed, task, setting, "demos",
-                                                       int(np.ceil(want * config.max_attempts_factor))):
+            seeds = episode_seeds(config.seed, task, setting, "demos", int(np.ceil(want * config.max_attempts_factor)))
+            # Batches of `workers` episodes in seed order; the first `want` successes are kept,
+            # so the saved demos do not depend on the worker count.
+            for i in range(0, len(seeds), config.workers):
                 if saved >= want:
                     break
-                r = run_teleop_episode(env, config.teleop, env_seed, teleop_seed, record=True)
-                attempts += 1
-                if r.success:  # a botched take is discarded, as a human operator would
-                    writer.add(r.frames, **r.summary())
-                    saved += 1
-                    frames += r.steps
-                if progress:
-                    progress("demos", r)
-            env.close()
+                batch = [(task, setting, config.image_size, True, config.teleop, e, t, True)
+                         for e, t in seeds[i:i + config.workers]]
+                for r in runner.run(batch):
+                    if saved >= want:
+                        break
+                    attempts += 1
+                    if r.success:  # a botched take is discarded, as a human operator would
+                        writer.add(r.frames, **r.summary())
+                        saved += 1
+                        frames += r.steps
+                    if progress:
+                        progress("demos", r)
             if saved < want:
                 warnings.warn(f"{task}/{setting}: only {saved} of {want} demos succeeded in {attempts} attempts")
             report["settings"][setting].update(
@@ -224,6 +270,8 @@ def generate_demos(task: str, config: DemosConfig, out_dir: Path | str,
         if writer is not None:
             writer.abort()
         raise
+    finally:
+        runner.close()
     report["wall_seconds"] = round(time.perf_counter() - t0, 2)
     return report
 
