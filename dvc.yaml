@@ -18,8 +18,14 @@ stages:
         - rlt/envs/teleop.py
         - rlt/envs/tasks/__init__.py
         - rlt/envs/tasks/${item}.py
-      params:
-        - generate_demos
+      params:  # every key that shapes the output; not `workers` (output is identical for any value) or `tasks`
+        - generate_demos.seed
+        - generate_demos.image_size
+        - generate_demos.episodes_critical
+        - generate_demos.episodes_full
+        - generate_demos.stats_episodes
+        - generate_demos.max_attempts_factor
+        - generate_demos.teleop
       outs:
         - data/demos/${item}
       metrics:
@@ -125,3 +131,96 @@ stages:
       metrics:
         - reports/base/${item}/metrics.json:
             cache: false
+
+  warmup:
+    foreach: ${train_online.tasks}
+    do:
+      cmd: python stages/warmup.py --task ${item}
+      deps:
+        - stages/warmup.py
+        - stages/_common.py
+        - rlt/__init__.py
+        - rlt/config.py
+        - rlt/utils.py
+        - rlt/data/__init__.py
+        - rlt/data/demos.py
+        - rlt/eval/__init__.py
+        - rlt/eval/rollout.py
+        - rlt/rl
+        - rlt/vla
+        - rlt/rl_token
+        - rlt/envs/__init__.py
+        - rlt/envs/base.py
+        - rlt/envs/fixtures.py
+        - rlt/envs/geometry.py
+        - rlt/envs/registry.py
+        - rlt/envs/scene.py
+        - rlt/envs/teleop.py
+        - rlt/envs/tasks/__init__.py
+        - rlt/envs/tasks/${item}.py
+        - data/vla/${item}.pt
+        - data/vla/${item}_rl_token.pt
+      params:
+        - warmup
+        # the buffer stores discounted C-step returns of stride-spaced windows: its geometry
+        - train_online.rlt.chunk
+        - train_online.rlt.stride
+        - train_online.rlt.gamma
+      outs:
+        - data/warmup/${item}/buffer.pt
+      metrics:
+        - reports/warmup/${item}.json:
+            cache: false
+
+  train_online:
+    matrix:
+      task: ${train_online.tasks}
+      seed: ${train_online.seeds}
+    cmd: python stages/train_online.py --task ${item.task} --seed ${item.seed}
+    deps:
+      - stages/train_online.py
+      - stages/_common.py
+      - rlt/__init__.py
+      - rlt/config.py
+      - rlt/utils.py
+      - rlt/data/__init__.py
+      - rlt/data/demos.py
+      - rlt/eval/__init__.py
+      - rlt/eval/rollout.py
+      - rlt/eval/metrics.py
+      - rlt/rl
+      - rlt/vla
+      - rlt/rl_token
+      - rlt/envs/__init__.py
+      - rlt/envs/base.py
+      - rlt/envs/fixtures.py
+      - rlt/envs/geometry.py
+      - rlt/envs/registry.py
+      - rlt/envs/scene.py
+      - rlt/envs/teleop.py
+      - rlt/envs/tasks/__init__.py
+      - rlt/envs/tasks/${item.task}.py
+      - data/vla/${item.task}.pt
+      - data/vla/${item.task}_rl_token.pt
+      - data/warmup/${item.task}/buffer.pt
+    params:
+      - train_online
+    outs:
+      # The checkpoint is `persist: true` so that a killed `dvc repro` resumes instead of DVC
+      # deleting it before the rerun. DESIGN.md's pitfall: persist alone would also resume a
+      # finished run after a param changed. train_online keys the checkpoint by a hash of the
+      # full train_online section + task + seed + VLA/RL-token/warmup hashes and starts fresh
+      # (logging it) on any mismatch, so a persisted checkpoint is only ever resumed by the run
+      # it belongs to. `cache: false`: a replay buffer per run would bloat the DVC cache, and a
+      # persist output gets no run-cache anyway (a flipped-back param reruns; results are
+      # deterministic, so it reproduces the same rows).
+      - data/runs/rlt/${item.task}/${item.seed}/checkpoint.pt:
+          persist: true
+          cache: false
+      - data/runs/rlt/${item.task}/${item.seed}/episodes.parquet:
+          cache: false
+      - data/runs/rlt/${item.task}/${item.seed}/eval.parquet:
+          cache: false
+    metrics:
+      - data/runs/rlt/${item.task}/${item.seed}/metrics.json:
+          cache: false
