@@ -139,3 +139,22 @@ def test_gymnasium_make(task):
 def test_gym_id_names():
     assert gym_id("ethernet") == "rlt/Ethernet-v0"
     assert gym_id("zip_tie") == "rlt/ZipTie-v0"
+
+
+@pytest.mark.parametrize("task", ALL_TASKS)
+def test_teleop_takes_over_mid_episode(task):
+    """The operator is the intervention source: after 0.4 s of random flailing (grippers closed,
+    so nothing is dropped on purpose) it takes over from that state and still succeeds."""
+    require_task(task)
+    env = make_env(task, "critical", render=False)
+    rng = np.random.default_rng(7)
+    env.reset(seed=3)
+    for _ in range(20):
+        a = rng.uniform(-0.5, 0.5, 14)
+        a[6] = a[13] = 1.0
+        _, _, terminated, truncated, info = env.step(a)
+        assert not (terminated or truncated)
+    tel = make_teleop(env, seed=3)
+    while not (terminated or truncated):
+        _, _, terminated, truncated, info = env.step(tel.act())
+    assert info["success"], f"{task}: teleop did not recover (failure={info['failure']}, step={info['step']})"
