@@ -24,7 +24,7 @@ pretrain_vla:  # rlt.vla.recipes.PretrainConfig
     seed: 0
     log_every: 50
     progress: true
-  threads: 2
+  threads: 1  # one thread: with a second busy process, 2 OpenMP threads ran 30x slower (spin-waits)
 
 finetune_vla:  # rlt.vla.recipes.FinetuneConfig (per task; Alg. 1 lines 1-3)
   rl_token: {}  # rlt.rl_token.model.RLTokenConfig overrides (defaults: 2+2 layers, width 128, context dropout 0.9)
@@ -39,10 +39,46 @@ finetune_vla:  # rlt.vla.recipes.FinetuneConfig (per task; Alg. 1 lines 1-3)
     progress: true
   heldout_frac: 0.1  # demo episodes held out for the RL-token diagnostics
   diagnostics_samples: 512
-  threads: 2
+  threads: 1  # one thread: with a second busy process, 2 OpenMP threads ran 30x slower (spin-waits)
 
 eval_base:  # rlt.eval.vla_eval.EvalBaseConfig
   episodes_critical: 50  # paper: 50 evaluation episodes per task
   episodes_full: 20
   execute_steps: 20  # chunk prefix executed open loop before re-planning
   workers: 2
+
+warmup:  # rlt.rl.online.WarmupConfig (per task; Alg. 1 "t < N_warm"); buffer geometry from train_online.rlt
+  steps: 5000  # N_warm control steps of frozen-VLA reference chunks (100 s of robot data)
+  setting: critical
+  seed: 0
+  env: {}  # rlt.envs.base.EnvConfig overrides
+  threads: 1
+
+train_online:  # rlt.rl.online.TrainOnlineConfig (DVC matrix: task x seed); sized for ~5-10 min per run on one core
+  tasks: [ethernet, charger, screw, zip_tie]
+  seeds: [0, 1, 2]
+  rlt:  # rlt.rl.config.RLTConfig overrides (state_dim and seed are set by the run)
+    warmup_steps: 5000  # = warmup.steps: the warmup stage's buffer already holds them (topped up if short)
+    utd_ratio: 5
+    batch_size: 256
+    beta: 0.1
+  # task -> rlt overrides. The paper uses 3x512 networks for screw ({screw: {hidden_dims: [512, 512, 512]}});
+  # that is ~4x the learner cost per update, i.e. a ~30 min screw run here, so it is left off by default.
+  task_rlt: {}
+  episodes_critical: 20  # training episodes from the critical-phase reset
+  episodes_full: {screw: 5, zip_tie: 5}  # then full-task episodes with the critical-phase handoff (paper App.)
+  initial_updates: 500  # learner updates on the warmup data before the actor first acts
+  execute_steps: 20  # base-VLA chunk prefix in the full task's pre-critical phase
+  eval_every: 5  # training episodes between evaluation rounds (plus one at the end)
+  eval_episodes: 10  # deterministic-actor episodes per round, on eval_base's fixed seeds
+  checkpoint_every: 5
+  interventions:  # rlt.rl.interventions.InterventionConfig
+    enabled: true
+    patience_chunks: 6  # 1.2 s without 1 mm of progress -> the operator takes over
+    min_progress: 0.001
+    max_regress: 0.01  # progress 1 cm below the best so far = going wrong -> take over
+    takeover_chunks: 3
+    max_steps_per_episode: 120  # operator budget per episode (2.4 s)
+  env: {}
+  teleop: {}
+  threads: 1

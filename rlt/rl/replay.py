@@ -75,11 +75,18 @@ class ChunkReplayBuffer:
     def add(self, x, action, reference, reward: float, intervention: bool = False) -> int:
         """Add one executed control step: state x_t, executed action a_t, the reference action
         for this step ref_t (entry of the VLA reference chunk), reward r_t, and whether the human
-        operator executed it. Returns the number of chunk transitions written by this call."""
-        x = np.asarray(x, np.float32).reshape(self.state_dim)
+        operator executed it. Returns the number of chunk transitions written by this call.
+
+        x may be None at steps whose state is never read: a transition reads x_t at its start t
+        (a multiple of `stride` within the episode) and x_{t+C} at its end, so with C a multiple
+        of stride only x at multiples of stride is needed (`needs_x(step)`). Online RL uses this
+        to skip rendering and the RL-token forward pass at the other steps. A missing x that a
+        transition does need raises ValueError when that transition is written."""
+        if x is not None:
+            x = np.asarray(x, np.float32).reshape(self.state_dim)
         action = np.asarray(action, np.float32).reshape(self.action_dim)
         reference = action.copy() if intervention else np.asarray(reference, np.float32).reshape(self.action_dim)
-        if not (np.isfinite(x).all() and np.isfinite(action).all() and np.isfinite(reference).all()):
+        if not ((x is None or np.isfinite(x).all()) and np.isfinite(action).all() and np.isfinite(reference).all()):
             raise ValueError("ChunkReplayBuffer.add: x, action or reference is not finite")
         ep = self._ep
         ep["x"].append(x)
@@ -96,6 +103,15 @@ class ChunkReplayBuffer:
             self._next_start += self.stride
             written += 1
         return written
+
+    def needs_x(self, step: int) -> bool:
+        """Whether `add` must get the state x for episode step `step` (see `add`)."""
+        return step % self.stride == 0 or self.chunk % self.stride != 0
+
+    @property
+    def episode_steps(self) -> int:
+        """Steps added to the episode that is still open."""
+        return len(self._ep["x"])
 
     def end_episode(self, final_x=None, terminated: bool = False, truncated: bool = False,
                     final_reference=None) -> int:
@@ -146,12 +162,16 @@ class ChunkReplayBuffer:
         rewards = np.asarray(ep["reward"][t:end], np.float64)
         i = self._ptr
         d = self._data
+        next_x = ep["x"][end] if end < T else final_x
+        if ep["x"][t] is None or next_x is None:
+            raise ValueError(f"ChunkReplayBuffer: the transition at episode step {t} needs x at steps {t} and "
+                             f"{end}, but add() got x=None there (see needs_x)")
         d["x"][i] = ep["x"][t]
         d["action"][i] = self._window("action", t, None)
         d["reference"][i] = self._window("reference", t, final_reference)
         d["reward"][i] = float(np.sum(rewards * self.gamma ** np.arange(n)))
         d["discount"][i] = self.gamma ** n
-        d["next_x"][i] = ep["x"][end] if end < T else final_x
+        d["next_x"][i] = next_x
         d["next_reference"][i] = self._window("reference", end, final_reference)
         d["terminal"][i] = float(terminated and end == T)
         d["n_valid"][i] = n
@@ -173,6 +193,28 @@ class ChunkReplayBuffer:
         """Stored transitions by slot index (oldest-first order is not implied); for tests/inspection."""
         return {k: v[index] for k, v in self._data.items()}
 
+    def extend(self, other: "ChunkReplayBuffer") -> int:
+        """Append all stored transitions of `other` (oldest first) and its step/episode counters,
+        e.g. a warmup buffer written by another process. Both must agree on chunk, stride, gamma
+        and widths (the stored returns and windows depend on them). Returns transitions copied."""
+        keys = ("state_dim", "action_dim", "chunk", "stride", "gamma")
+        diff = {k: (getattr(other, k), getattr(self, k)) for k in keys if getattr(other, k) != getattr(self, k)}
+        if diff:
+            raise ValueError(f"ChunkReplayBuffer.extend: config mismatch (other, this): {diff}")
+        n = len(other)
+        order = (np.arange(n) + (other._ptr if n == other.capacity else 0)) % other.capacity
+        for j in order:
+            i = self._ptr
+            for k in _FIELDS:
+                self._data[k][i] = other._data[k][j]
+            self._ptr = (i + 1) % self.capacity
+            self._size = min(self._size + 1, self.capacity)
+            self.num_added += 1
+        self.num_steps += other.num_steps
+        self.num_intervention_steps += other.num_intervention_steps
+        self.num_episodes += other.num_episodes
+        return n
+
     # --- checkpointing ---------------------------------------------------------------------
 
     def state_dict(self) -> dict:
@@ -183,7 +225,7 @@ class ChunkReplayBuffer:
             "data": {k: v[: self._size].copy() for k, v in self._data.items()},
             "ptr": self._ptr, "size": self._size, "num_added": self.num_added, "num_steps": self.num_steps,
             "num_intervention_steps": self.num_intervention_steps, "num_episodes": self.num_episodes,
-            "episode": {k: [np.copy(s) for s in v] for k, v in self._ep.items()},
+            "episode": {k: [s if s is None else np.copy(s) for s in v] for k, v in self._ep.items()},
             "next_start": self._next_start,
         }
 

@@ -1,0 +1,117 @@
+"""Speed of online RLT (rlt/rl/online.py) on this machine, in one run:
+
+- simulated robot seconds per wall second during online RL (synchronous loop: rollout with the
+  frozen VLA + RL token + rendering, then the learner's UTD catch-up after every chunk),
+- learner critic updates per second (time inside agent.update only),
+- the learner's achieved GFLOP/s (torch FlopCounterMode per update x updates/s) as a fraction of
+  the plain one-thread fp32 matmul peak measured in the same run (benchmarks/learner_speed.py).
+
+Uses data/vla/<task>.pt and its RL token if they exist, else default-size untrained ones (same
+compute; the untrained VLA holds the plug and hovers, so episodes run to the time limit).
+
+    python benchmarks/online_speed.py [--task ethernet] [--episodes 3] [--utd 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from learner_speed import matmul_peak_gflops  # noqa: E402
+
+from rlt.rl.config import RLTConfig  # noqa: E402
+from rlt.rl.online import TrainOnlineConfig, train_online  # noqa: E402
+from rlt.rl_token.model import RLToken, RLTokenConfig  # noqa: E402
+from rlt.vla.checkpoint import load_vla_and_rl_token  # noqa: E402
+from rlt.vla.model import make_vla  # noqa: E402
+
+
+def models(task: str):
+    vla_path, tok_path = Path("data/vla") / f"{task}.pt", Path("data/vla") / f"{task}_rl_token.pt"
+    if vla_path.exists() and tok_path.exists():
+        return (*load_vla_and_rl_token(vla_path, tok_path, "cpu"), "trained")
+    torch.manual_seed(0)
+    vla = make_vla({}, "cpu")
+    mean = np.zeros(14)
+    mean[[6, 13]] = 1.0
+    vla.set_normalization(np.zeros(28), np.ones(28), mean, np.full(14, 0.01))
+    return vla, RLToken(RLTokenConfig.for_vla(vla.config)), "untrained default-size"
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--task", default="ethernet")
+    p.add_argument("--episodes", type=int, default=3, help="training episodes timed (critical setting)")
+    p.add_argument("--utd", type=int, default=5)
+    p.add_argument("--batch-size", type=int, default=256)
+    p.add_argument("--warmup-steps", type=int, default=300)
+    p.add_argument("--time-limit", type=float, default=12.0, help="critical-phase time limit (s)")
+    args = p.parse_args()
+    torch.set_num_threads(1)
+    vla, tok, kind = models(args.task)
+    # Untrained models: a strong BC weight and a first burst of updates make the actor copy the
+    # (gripper-closed, hovering) reference, so episodes last the time limit as real ones do.
+    untrained = kind != "trained"
+    cfg = TrainOnlineConfig(rlt=RLTConfig(utd_ratio=args.utd, batch_size=args.batch_size,
+                                          warmup_steps=args.warmup_steps, beta=5.0 if untrained else 0.1),
+                            episodes_critical=args.episodes, initial_updates=300 if untrained else 0, eval_every=10**6,
+                            eval_episodes=0, checkpoint_every=10**6, env={"critical_time_limit": args.time_limit})
+
+    from rlt.rl import agent as agent_mod
+
+    timing = {"n": 0, "s": 0.0, "cpu": 0.0, "flops": None, "on": False}
+    orig = agent_mod.RLTAgent.update
+
+    def timed_update(self, batch):
+        if timing["flops"] is None and self.num_critic_updates >= 10:
+            total = 0
+            for _ in range(2):  # one critic-only and one critic+actor update
+                with FlopCounterMode(display=False) as fc:
+                    orig(self, batch)
+                total += fc.get_total_flops()
+            timing["flops"] = total / 2
+        if not timing["on"]:  # the initial burst is not part of the online loop's timing
+            return orig(self, batch)
+        w, c = time.perf_counter(), time.thread_time()
+        out = orig(self, batch)
+        timing["s"] += time.perf_counter() - w
+        timing["cpu"] += time.thread_time() - c
+        timing["n"] += 1
+        return out
+
+    agent_mod.RLTAgent.update = timed_update
+    ckpt = Path("/tmp") / f"online_speed_{args.task}.pt"
+    ckpt.unlink(missing_ok=True)
+    peak = matmul_peak_gflops(torch.float32, 2.0)
+    res = train_online(cfg, args.task, 0, vla, tok, ckpt,
+                       log=lambda m: timing.update(on=timing["on"] or "learning starts" in m))
+    ckpt.unlink(missing_ok=True)
+    train = [r for r in res["rows"] if r["phase"] == "train"]
+    robot = sum(r["seconds"] for r in train)
+    wall = sum(r["wall_seconds"] for r in train)
+    ups = timing["n"] / timing["s"]
+    ups_cpu = timing["n"] / timing["cpu"]
+    gflops = (timing["flops"] or 0) * ups_cpu / 1e9
+    print(f"torch {torch.__version__}, 1 thread, {kind} VLA ({vla.config.image_size}px, d={vla.config.d_model}, "
+          f"{vla.config.n_layers} layers, {vla.config.num_flow_steps} flow steps), RL token {tok.config.token_dim}, "
+          f"actor/critic {'x'.join(map(str, cfg.rlt.hidden_dims))}, batch {args.batch_size}, UTD {args.utd}")
+    print(f"online RL ({len(train)} episodes, {robot:.1f} robot s in {wall:.1f} wall s): "
+          f"{robot / wall:.2f} robot s per wall s")
+    print(f"  learner: {timing['n']} updates in {timing['s']:.1f} s = {ups:.1f} updates/s wall "
+          f"[{ups_cpu:.1f}/s per CPU second]; {wall - timing['s']:.1f} s rollout (env + render + VLA + RL token)")
+    print(f"  learner {timing['flops'] / 1e6:.0f} MFLOP/update, {gflops:.1f} GFLOP/s = {gflops / peak['cpu']:.0%} of the "
+          f"plain fp32 matmul peak {peak['cpu']:.1f} GFLOP/s (one thread, same run)")
+    need = args.utd * 50 / cfg.rlt.stride
+    print(f"  at UTD {args.utd} the learner needs {need:.0f} updates per robot second: learner alone caps the "
+          f"synchronous loop at {ups / need:.2f} robot s per wall s")
+
+
+if __name__ == "__main__":
+    main()

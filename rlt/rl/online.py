@@ -1,0 +1,522 @@
+"""Online RL with the RL token: Algorithm 1 (lines 4-17) and Sec. "The Complete System".
+
+    warmup:   the frozen VLA's reference chunks pre-fill the replay (N_warm control steps;
+              usually loaded from the `warmup` stage, topped up here if short);
+    learning starts: `initial_updates` updates on the warmup data, so the actor never acts
+              before it has been trained (an untrained actor is a random tanh MLP, not the VLA);
+    each training episode:
+      full-task setting: the base VLA (prefix of `execute_steps` per chunk) runs until the
+              critical-phase detector fires, then control passes to RL (critical-phase handoff);
+              critical-phase setting: RL runs from the reset;
+      every chunk boundary: the frozen VLA gives x = (z_rl, proprio) and the reference chunk;
+              the simulated operator takes over if the policy is clearly failing
+              (rlt/rl/interventions.py), else the actor samples a chunk of C actions;
+      every executed RL-segment step goes to the stride-2 chunk replay (human actions replace
+              the reference); only those steps are stored and trained on;
+      after every chunk: the learner catches up to `utd_ratio` critic updates per stored
+              transition (synchronous, deterministic);
+    every `eval_every` episodes: deterministic actor on fixed evaluation seeds (the same seeds
+              as the base VLA's `eval_base`), no interventions, nothing stored;
+    every `checkpoint_every` episodes: an atomic checkpoint keyed by the run's params hash.
+
+Synchronous only: rollout and learner alternate in one process (the paper runs them
+asynchronously). An async learner process is not implemented; see benchmarks/online_speed.py
+for what that costs in robot seconds per wall second.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import random
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+
+from rlt.config import to_dict
+from rlt.envs.base import PROPRIO_DIM, SETTINGS, EnvConfig
+from rlt.envs.registry import make_env, make_teleop
+from rlt.envs.teleop import TeleopConfig
+from rlt.eval.rollout import eval_seeds
+from rlt.rl.agent import RLTAgent
+from rlt.rl.config import RLTConfig
+from rlt.rl.interventions import InterventionConfig, InterventionRule
+from rlt.rl.replay import ChunkReplayBuffer
+from rlt.rl_token.model import RLToken, rl_token_inputs
+from rlt.vla.model import VLA
+from rlt.vla.policy import VLAPolicy, obs_to_batch
+
+CHECKPOINT_FORMAT = 1
+# Seed streams: evaluation uses eval_base's seeds (EVAL_SEED_OFFSET + setting base), so RLT and
+# the base VLA are compared on the same episodes; training and warmup draw from disjoint ranges.
+EVAL_SETTING_BASE = {"critical": 0, "full": 100_000}
+TRAIN_SEED_BASE = 2_000_000
+WARMUP_SEED_BASE = 3_000_000
+_ENV_KEYS = {f.name for f in dataclasses.fields(EnvConfig)} - {"image_size", "render"}
+_TELEOP_KEYS = {f.name for f in dataclasses.fields(TeleopConfig)}
+
+
+def _check_overrides(section: str, d: dict, known: set[str]) -> None:
+    bad = sorted(set(d) - known)
+    if bad:
+        raise ValueError(f"{section}: unknown key(s) {bad}; known keys: {sorted(known)}")
+
+
+@dataclass
+class TrainOnlineConfig:
+    """`train_online` section of params.yaml (one run = one task x seed of the DVC matrix)."""
+
+    tasks: list[str] = field(default_factory=lambda: ["ethernet", "charger", "screw", "zip_tie"])  # matrix
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2])  # matrix
+    rlt: RLTConfig = field(default_factory=RLTConfig)  # state_dim and seed are set by the run
+    task_rlt: dict[str, dict[str, Any]] = field(default_factory=dict)  # task -> RLTConfig overrides
+    #   on top of `rlt` (paper: {screw: {hidden_dims: [512, 512, 512]}})
+    episodes_critical: int = 40  # training episodes from the critical-phase reset
+    episodes_full: dict[str, int] = field(default_factory=dict)  # task -> full-task episodes after those
+    initial_updates: int = 500  # learner updates on the warmup data before the actor first acts
+    execute_steps: int = 20  # base-VLA chunk prefix before re-planning (full-task pre-critical phase)
+    eval_every: int = 10  # training episodes between evaluation rounds (and one at the end)
+    eval_episodes: int = 10  # episodes per evaluation round (fixed seeds)
+    checkpoint_every: int = 5  # training episodes between checkpoints
+    interventions: InterventionConfig = field(default_factory=InterventionConfig)
+    env: dict[str, Any] = field(default_factory=dict)  # rlt.envs.base.EnvConfig overrides (time limits...)
+    teleop: dict[str, Any] = field(default_factory=dict)  # TeleopConfig overrides for the operator
+    threads: int = 1  # torch threads (one run per core is the efficient layout here)
+
+    def __post_init__(self):
+        for k in ("episodes_critical", "initial_updates", "eval_episodes"):
+            if getattr(self, k) < 0:
+                raise ValueError(f"{k} must be >= 0, got {getattr(self, k)!r}")
+        for k in ("eval_every", "checkpoint_every", "threads", "execute_steps"):
+            if getattr(self, k) < 1:
+                raise ValueError(f"{k} must be >= 1, got {getattr(self, k)!r}")
+        for t, n in self.episodes_full.items():
+            if not isinstance(n, int) or n < 0:
+                raise ValueError(f"episodes_full.{t} must be an int >= 0, got {n!r}")
+        _check_overrides("env", self.env, _ENV_KEYS)
+        _check_overrides("teleop", self.teleop, _TELEOP_KEYS)
+        for t, o in self.task_rlt.items():
+            RLTConfig.from_dict({**self.rlt.to_dict(), **o})  # unknown keys / bad values stop here
+        EnvConfig(**self.env)
+        TeleopConfig(**self.teleop)
+
+    def schedule(self, task: str) -> list[str]:
+        """Setting of each training episode: critical phase first, then the full task (paper App.)."""
+        return ["critical"] * self.episodes_critical + ["full"] * self.episodes_full.get(task, 0)
+
+
+@dataclass
+class WarmupConfig:
+    """`warmup` section of params.yaml: N_warm steps of frozen-VLA rollouts per task."""
+
+    steps: int = 5000  # N_warm control steps (whole episodes; the last one completes)
+    setting: str = "critical"  # where the warmup episodes start
+    seed: int = 0
+    env: dict[str, Any] = field(default_factory=dict)  # EnvConfig overrides
+    threads: int = 1
+
+    def __post_init__(self):
+        if self.steps < 1:
+            raise ValueError(f"steps must be >= 1, got {self.steps!r}")
+        if self.setting not in SETTINGS:
+            raise ValueError(f"setting must be one of {SETTINGS}, got {self.setting!r}")
+        _check_overrides("env", self.env, _ENV_KEYS)
+        EnvConfig(**self.env)
+
+
+# --- the frozen VLA as the RL interface --------------------------------------------------------
+
+
+class FrozenVLA:
+    """x = (z_rl, normalized proprio) and the reference chunk from the frozen VLA + RL token."""
+
+    def __init__(self, vla: VLA, rl_token: RLToken, instruction: str, chunk: int):
+        self.vla, self.rl_token = vla.eval(), rl_token.eval()
+        self.instruction, self.chunk = instruction, chunk
+        self.state_dim = rl_token.config.token_dim + PROPRIO_DIM
+
+    def _x(self, batch, z) -> np.ndarray:
+        z_rl = self.rl_token(rl_token_inputs(self.vla, z, self.rl_token.config))[0]
+        proprio = (batch["proprio"][0].to(self.vla.device) - self.vla.proprio_mean) / self.vla.proprio_std
+        return torch.cat([z_rl.float(), proprio]).cpu().numpy().astype(np.float32)
+
+    @torch.no_grad()
+    def rl_state(self, obs) -> np.ndarray:
+        batch = obs_to_batch(obs, self.instruction)
+        return self._x(batch, self.vla.embed(batch))
+
+    @torch.no_grad()
+    def state_and_reference(self, obs, noise: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
+        """(x, reference chunk (C, action_dim)). One backbone pass feeds both the RL token and the
+        action expert: the same computation as VLA.sample_chunk(batch, noise)[0, :C] (tested)."""
+        vla = self.vla
+        batch = obs_to_batch(obs, self.instruction)
+        z = vla.embed(batch)
+        n = vla.config.num_flow_steps
+        memory = vla.expert.memory(z, vla._valid(batch))
+        a = noise.to(vla.device, torch.float32)
+        for i in range(n):
+            a = a - vla.expert(a, torch.full((1,), 1.0 - i / n, device=vla.device), memory) / n
+        ref = vla.unnormalize_actions(a).clamp(-1.0, 1.0)[0, : self.chunk]
+        return self._x(batch, z), ref.cpu().numpy().astype(np.float32)
+
+
+def with_images(env, obs: dict) -> dict:
+    """The env runs with render=False; cameras are rendered only where the VLA or the RL token
+    reads them (chunk boundaries and stride offsets), not at every control step (~3-5 ms each)."""
+    return {**obs, **env.render_cameras()}
+
+
+# --- one episode ----------------------------------------------------------------------------
+
+
+@dataclass
+class Rollout:
+    """Everything an episode touches; `mode` is "warmup" (VLA reference executed, stored),
+    "train" (actor + interventions, stored) or "eval" (deterministic actor, nothing stored)."""
+
+    task: str
+    env: Any
+    frozen: FrozenVLA
+    base: VLAPolicy
+    teleop: Any
+    rule: InterventionRule
+    agent: RLTAgent
+    buffer: ChunkReplayBuffer
+    after_chunk: Callable[[], None] = lambda: None  # the learner step (train mode)
+
+    def episode(self, seed: int, setting: str, mode: str) -> dict:
+        env, frozen, base, buf, rule = self.env, self.frozen, self.base, self.buffer, self.rule
+        store, C = mode != "eval", frozen.chunk
+        t0 = time.perf_counter()
+        obs, info = env.reset(seed=seed, options={"setting": setting})
+        base.reset(seed=seed)
+        self.teleop.reset(seed=seed)
+        rule.reset()
+        steps, term, trunc = 0, False, False
+        # Critical-phase handoff: in the full task the base VLA drives until the detector fires.
+        if setting == "full":
+            while not info["critical_phase"] and not (term or trunc):
+                replan = base.chunk is None or base.index >= base.execute_steps
+                obs, _, term, trunc, info = env.step(base.act(with_images(env, obs) if replan else obs))
+                steps += 1
+        pre_steps = steps
+        while not (term or trunc):
+            # Chunk boundary: who drives, the RL state, the VLA reference chunk (Alg. 1 l.6-8).
+            human = mode == "train" and rule.at_chunk_boundary(info["task_state"])
+            if human:  # the operator's actions become the reference: no VLA chunk needed
+                x, ref = (frozen.rl_state(with_images(env, obs)) if store else None), None
+            else:
+                x, ref = frozen.state_and_reference(with_images(env, obs), base.sample_noise())
+                chunk = ref if mode == "warmup" else self.agent.act(x, ref, deterministic=mode == "eval")
+            for k in range(C):
+                if human:
+                    a = self.teleop.act(obs)
+                    rule.count_step()
+                else:
+                    a = chunk[k]
+                obs, r, term, trunc, info = env.step(a)
+                steps += 1
+                if store:
+                    buf.add(x, a, a if human else ref[k], r, intervention=human)
+                if term or trunc:
+                    break
+                # x only where a stored transition reads it (stride offsets): saves a render and
+                # an RL-token pass at every other step.
+                x = frozen.rl_state(with_images(env, obs)) if store and k + 1 < C and buf.needs_x(buf.episode_steps) else None
+            if store and (term or trunc):
+                # Truncated: bootstrap from x_T with the VLA's chunk there. Terminated (success or
+                # failure): nothing after x_T is read for value, so no render/VLA call is spent on it.
+                final_x = final_ref = None
+                if trunc:
+                    final_x, final_ref = frozen.state_and_reference(with_images(env, obs), base.sample_noise())
+                buf.end_episode(final_x, terminated=term, truncated=trunc, final_reference=final_ref)
+            if mode == "train":
+                self.after_chunk()
+        dt = env.dt
+        return {"setting": setting, "success": bool(info["success"]), "failure": bool(info["failure"]),
+                "steps": steps, "seconds": steps * dt, "critical_steps": steps - pre_steps,
+                "critical_seconds": (steps - pre_steps) * dt,
+                "interventions": rule.num_interventions if mode == "train" else 0,
+                "intervention_steps": rule.steps_used if mode == "train" else 0,
+                "wall_seconds": time.perf_counter() - t0, "seed": seed}
+
+
+def make_rollout(task: str, vla: VLA, rl_token: RLToken, rlt_cfg: RLTConfig, setting: str,
+                 env_overrides: dict, teleop_overrides: dict | None = None,
+                 interventions: InterventionConfig | None = None, execute_steps: int = 20,
+                 agent: RLTAgent | None = None, buffer: ChunkReplayBuffer | None = None) -> Rollout:
+    env = make_env(task, setting, image_size=vla.config.image_size, render=False, **env_overrides)
+    frozen = FrozenVLA(vla, rl_token, env.instruction, rlt_cfg.chunk)
+    if frozen.state_dim != rlt_cfg.state_dim:
+        raise ValueError(f"RLTConfig.state_dim={rlt_cfg.state_dim} but the RL token + proprio give {frozen.state_dim}")
+    base = VLAPolicy(vla, execute_steps=execute_steps, instruction=env.instruction)
+    teleop = make_teleop(env, TeleopConfig(**(teleop_overrides or {})), seed=0)
+    rule = InterventionRule(task, interventions or InterventionConfig(enabled=False))
+    agent = agent or RLTAgent(rlt_cfg)
+    buffer = buffer or ChunkReplayBuffer(rlt_cfg.replay_capacity, rlt_cfg.state_dim, rlt_cfg.action_dim,
+                                         rlt_cfg.chunk, rlt_cfg.stride, rlt_cfg.gamma)
+    return Rollout(task, env, frozen, base, teleop, rule, agent, buffer)
+
+
+def run_config(cfg: TrainOnlineConfig, rl_token: RLToken, seed: int, task: str = "") -> RLTConfig:
+    """The run's RLTConfig: `rlt` + the task's `task_rlt` overrides; x's width from the RL token,
+    the seed from the run."""
+    base = cfg.rlt.to_dict() | cfg.task_rlt.get(task, {}) | {"state_dim": rl_token.config.token_dim + PROPRIO_DIM,
+                                                             "seed": seed}
+    return RLTConfig.from_dict(base)
+
+
+# --- warmup (Alg. 1 "t < N_warm") -----------------------------------------------------------
+
+
+def collect_warmup(task: str, vla: VLA, rl_token: RLToken, cfg: WarmupConfig, rlt_cfg: RLTConfig,
+                   log: Callable[[str], None] = print) -> dict:
+    """Roll out the frozen VLA's reference chunks (C steps each, re-planned at every boundary,
+    as the actor will) for >= cfg.steps control steps into a chunk replay buffer. Returns
+    {"buffer": state_dict, "rows": per-episode rows, "robot_steps", "vla_hash", "rl_token_hash"}."""
+    rlt_cfg = dataclasses.replace(rlt_cfg, state_dim=rl_token.config.token_dim + PROPRIO_DIM,
+                                  replay_capacity=cfg.steps + 4 * rlt_cfg.chunk * 100)
+    ro = make_rollout(task, vla, rl_token, rlt_cfg, cfg.setting, cfg.env)
+    rows, robot_steps, ep = [], 0, 0
+    while ro.buffer.num_steps < cfg.steps:
+        row = ro.episode(WARMUP_SEED_BASE + 10_000 * cfg.seed + ep, cfg.setting, "warmup")
+        robot_steps += row["steps"]
+        rows.append({"task": task, "method": "base", "phase": "warmup", "episode": ep, **row})
+        log(f"warmup {task} ep {ep}: success={row['success']} steps={row['steps']} "
+            f"buffer steps={ro.buffer.num_steps}/{cfg.steps}")
+        ep += 1
+    ro.env.close()
+    return {"buffer": ro.buffer.state_dict(), "rows": rows, "robot_steps": robot_steps,
+            "vla_hash": getattr(vla, "checkpoint_hash", None), "rl_token_hash": getattr(rl_token, "checkpoint_hash", None)}
+
+
+def buffer_from_state(state: dict) -> ChunkReplayBuffer:
+    c = state["config"]
+    buf = ChunkReplayBuffer(c["capacity"], c["state_dim"], c["action_dim"], c["chunk"], c["stride"], c["gamma"])
+    buf.load_state_dict(state)
+    return buf
+
+
+# --- checkpoints ------------------------------------------------------------------------------
+
+
+def params_hash(cfg: TrainOnlineConfig, task: str, seed: int, vla_hash: str | None, rl_token_hash: str | None,
+                warmup_hash: str | None) -> str:
+    """What a run's results depend on: its full config (less the matrix lists, which only say
+    which runs exist), task, seed and the hashes of the VLA, RL token and warmup data."""
+    d = to_dict(cfg)
+    d.pop("tasks"), d.pop("seeds")
+    blob = json.dumps({"config": d, "task": task, "seed": seed, "vla": vla_hash, "rl_token": rl_token_hash,
+                       "warmup": warmup_hash, "format": CHECKPOINT_FORMAT}, sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def atomic_torch_save(obj, path: Path) -> None:
+    """Temp file in the same folder, then os.replace: a kill leaves the old file or the new one."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save(obj, f)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def load_checkpoint(path: Path) -> dict:
+    # Our own file (numpy arrays, RNG states): weights_only would reject numpy's pickles.
+    return torch.load(path, map_location="cpu", weights_only=False)
+
+
+class RunInterrupted(RuntimeError):
+    """Raised by `stop_after_episodes` (tests): the process 'dies' without a final checkpoint."""
+
+
+# --- the online loop --------------------------------------------------------------------------
+
+
+def train_online(cfg: TrainOnlineConfig, task: str, seed: int, vla: VLA, rl_token: RLToken,
+                 checkpoint_path: str | Path, warmup: dict | None = None,
+                 on_checkpoint: Callable[[dict], None] | None = None,
+                 stop_after_episodes: int | None = None, log: Callable[[str], None] = print) -> dict:
+    """Run (or resume) one RLT training run; returns {"rows", "eval_rows", "summary"}.
+
+    Resume policy: a checkpoint at `checkpoint_path` whose params hash equals this run's is
+    resumed (a finished one just returns its rows); one with another hash is *not* resumed: the
+    run starts fresh and says so, and its first checkpoint replaces the old file.
+    `on_checkpoint(result)` is called after every checkpoint (the stage writes its Parquet then).
+    """
+    torch.set_num_threads(cfg.threads)
+    rcfg = run_config(cfg, rl_token, seed, task)
+    vla_h, tok_h = getattr(vla, "checkpoint_hash", None), getattr(rl_token, "checkpoint_hash", None)
+    if warmup is not None and (warmup.get("vla_hash"), warmup.get("rl_token_hash")) != (vla_h, tok_h):
+        raise ValueError(f"warmup buffer was collected with VLA {str(warmup.get('vla_hash'))[:12]} / RL token "
+                         f"{str(warmup.get('rl_token_hash'))[:12]}, this run uses {str(vla_h)[:12]} / {str(tok_h)[:12]}: "
+                         f"rerun the warmup stage")
+    run_hash = params_hash(cfg, task, seed, vla_h, tok_h, warmup.get("params_hash") if warmup else None)
+    schedule = cfg.schedule(task)
+    ckpt_path = Path(checkpoint_path)
+
+    ro = make_rollout(task, vla, rl_token, rcfg, "critical", cfg.env, cfg.teleop, cfg.interventions, cfg.execute_steps)
+    agent, buf = ro.agent, ro.buffer
+    rng = np.random.default_rng(seed)  # batch sampling
+    s = {"episode": 0, "warmup_episode": 0, "learning": None, "robot_steps": 0, "data_steps": 0,
+         "wall": 0.0, "rows": [], "eval_rows": [], "done": False}
+    if warmup is not None:
+        buf.extend(buffer_from_state(warmup["buffer"]))
+        s["robot_steps"], s["data_steps"] = int(warmup["robot_steps"]), buf.num_steps
+
+    def save():
+        atomic_torch_save({"format": CHECKPOINT_FORMAT, "params_hash": run_hash, "task": task, "seed": seed,
+                           "config": to_dict(cfg), "state": s, "agent": agent.state_dict(),
+                           "buffer": buf.state_dict(), "rng": _rng_state(rng, ro)}, ckpt_path)
+        if on_checkpoint:
+            on_checkpoint(result())
+
+    def result():
+        return {"rows": s["rows"], "eval_rows": s["eval_rows"], "summary": summary()}
+
+    def summary():
+        return {"task": task, "seed": seed, "params_hash": run_hash, "episodes": s["episode"],
+                "robot_seconds": s["robot_steps"] * ro.env.dt, "data_seconds": s["data_steps"] * ro.env.dt,
+                "critic_updates": agent.num_critic_updates, "transitions": buf.num_added,
+                "intervention_steps": buf.num_intervention_steps, "wall_seconds": s["wall"], "done": s["done"]}
+
+    if ckpt_path.exists():
+        ck = load_checkpoint(ckpt_path)
+        if ck.get("params_hash") == run_hash:
+            s = ck["state"]
+            agent.load_state_dict(ck["agent"])
+            buf.load_state_dict(ck["buffer"])
+            _set_rng_state(ck["rng"], rng, ro)
+            log(f"train_online {task}/{seed}: resuming {ckpt_path} at episode {s['episode']}/{len(schedule)}"
+                f"{' (finished)' if s['done'] else ''}")
+        else:
+            log(f"train_online {task}/{seed}: {ckpt_path} has params hash {str(ck.get('params_hash'))[:12]}, this run "
+                f"{run_hash[:12]}: NOT resuming it; starting fresh (the old checkpoint will be replaced)")
+    if s["done"]:
+        return result()
+
+    wall0 = time.perf_counter() - s["wall"]
+
+    def learner_step():
+        # UTD: `utd_ratio` critic updates per stored transition since learning started.
+        L = s["learning"]
+        owed = rcfg.utd_ratio * (buf.num_added - L["added"]) - (agent.num_critic_updates - L["updates"])
+        for _ in range(max(0, owed)):
+            agent.update(buf.sample(rcfg.batch_size, rng))  # FloatingPointError on NaN: stop, keep checkpoint
+
+    ro.after_chunk = learner_step
+
+    def stored(row):
+        s["robot_steps"] += row["steps"]
+        s["data_steps"] += row["critical_steps"]
+        s["wall"] = time.perf_counter() - wall0
+        return {"cum_robot_seconds": s["robot_steps"] * ro.env.dt, "cum_critical_seconds": s["data_steps"] * ro.env.dt,
+                "critic_updates": agent.num_critic_updates, "cum_wall_seconds": s["wall"]}
+
+    # Warmup top-up (Alg. 1, t < N_warm): the VLA's reference chunks until N_warm steps are stored.
+    while buf.num_steps < rcfg.warmup_steps:
+        row = ro.episode(WARMUP_SEED_BASE + 10_000 * seed + s["warmup_episode"], "critical", "warmup")
+        s["rows"].append(_row(task, seed, s["warmup_episode"], "warmup", row) | stored(row))
+        s["warmup_episode"] += 1
+    # Learning starts: a first burst on the warmup data, then the UTD budget counts from here.
+    if s["learning"] is None:
+        for _ in range(cfg.initial_updates if len(buf) else 0):
+            agent.update(buf.sample(rcfg.batch_size, rng))
+        s["learning"] = {"added": buf.num_added, "updates": agent.num_critic_updates}
+        log(f"train_online {task}/{seed}: learning starts with {len(buf)} transitions, "
+            f"{agent.num_critic_updates} initial updates")
+
+    while s["episode"] < len(schedule):
+        ep, setting = s["episode"], schedule[s["episode"]]
+        row = ro.episode(TRAIN_SEED_BASE + 10_000 * seed + ep, setting, "train")
+        s["rows"].append(_row(task, seed, ep, "train", row) | stored(row))
+        s["episode"] = ep + 1
+        log(f"train_online {task}/{seed} ep {ep} [{setting}]: success={row['success']} steps={row['steps']} "
+            f"interventions={row['interventions']} updates={agent.num_critic_updates} wall={s['wall']:.0f}s")
+        if s["episode"] % cfg.eval_every == 0 or s["episode"] == len(schedule):
+            s["eval_rows"] += evaluate_actor(ro, task, seed, setting, cfg.eval_episodes, s, stored)
+            ev = [r for r in s["eval_rows"] if r["train_episode"] == s["episode"]]
+            log(f"train_online {task}/{seed} eval after {s['episode']} episodes [{setting}]: "
+                f"success {sum(r['success'] for r in ev)}/{len(ev)}, "
+                f"mean steps {np.mean([r['steps'] for r in ev]) if ev else float('nan'):.0f}")
+        if stop_after_episodes is not None and s["episode"] >= stop_after_episodes:
+            raise RunInterrupted(f"stopped after {s['episode']} episodes (no checkpoint written for them)")
+        if s["episode"] % cfg.checkpoint_every == 0 and s["episode"] < len(schedule):
+            save()
+    s["done"] = True
+    s["wall"] = time.perf_counter() - wall0
+    save()
+    ro.env.close()
+    return result()
+
+
+def evaluate_actor(ro: Rollout, task: str, seed: int, setting: str, n: int, s: dict, stored) -> list[dict]:
+    """Deterministic actor on eval_base's fixed seeds; nothing stored, no interventions."""
+    rows = []
+    for i, es in enumerate(eval_seeds(n, EVAL_SETTING_BASE[setting])):
+        row = ro.episode(es, setting, "eval")
+        rows.append(_row(task, seed, i, "eval", row) | {"train_episode": s["episode"],
+                    "cum_robot_seconds": s["robot_steps"] * ro.env.dt,
+                    "cum_critical_seconds": s["data_steps"] * ro.env.dt,
+                    "critic_updates": ro.agent.num_critic_updates, "cum_wall_seconds": s["wall"]})
+    return rows
+
+
+def _row(task: str, seed: int, episode: int, phase: str, row: dict) -> dict:
+    r = dict(row)
+    r["env_seed"] = r.pop("seed")
+    return {"task": task, "method": "rlt", "seed": seed, "setting": r.pop("setting"), "episode": episode,
+            "phase": phase, **r}
+
+
+def _rng_state(rng: np.random.Generator, ro: Rollout) -> dict:
+    """Every RNG the run touches. Env, operator and VLA noise are re-seeded per episode and
+    checkpoints fall between episodes, so only the sampler's and the agent's streams (in its
+    state_dict) carry over; the rest is saved so a resume is exact even if that changes."""
+    return {"sampler": rng.bit_generator.state, "numpy_global": np.random.get_state(),
+            "python": random.getstate(), "torch": torch.get_rng_state(),
+            "env": ro.env.np_random.bit_generator.state, "teleop": ro.teleop.rng.bit_generator.state,
+            "vla_noise": ro.base.generator.get_state()}
+
+
+def _set_rng_state(st: dict, rng: np.random.Generator, ro: Rollout) -> None:
+    rng.bit_generator.state = st["sampler"]
+    np.random.set_state(st["numpy_global"])
+    random.setstate(st["python"])
+    torch.set_rng_state(st["torch"])
+    ro.env.np_random.bit_generator.state = st["env"]
+    ro.teleop.rng.bit_generator.state = st["teleop"]
+    ro.base.generator.set_state(st["vla_noise"])
+
+
+def summarize_run(result: dict) -> dict:
+    """Final-evaluation metrics of a run (success rate, throughput per 10 min, mean steps)."""
+    from rlt.eval.metrics import summarize
+    import pandas as pd
+
+    out = dict(result["summary"])
+    ev = pd.DataFrame(result["eval_rows"])
+    if len(ev):
+        last = ev[ev["train_episode"] == ev["train_episode"].max()]
+        out["final_eval"] = {r["setting"]: r for r in summarize(last).to_dict("records")}
+    tr = pd.DataFrame(result["rows"])
+    if len(tr):
+        t = tr[tr["phase"] == "train"]
+        out["train_success_rate"] = float(t["success"].mean()) if len(t) else math.nan
+        out["train_interventions"] = int(t["interventions"].sum()) if len(t) else 0
+    if out.get("wall_seconds"):
+        out["robot_seconds_per_wall_second"] = out["robot_seconds"] / out["wall_seconds"]
+    return out
