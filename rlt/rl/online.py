@@ -32,7 +32,6 @@ import json
 import math
 import os
 import random
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -51,6 +50,7 @@ from rlt.rl.config import RLTConfig
 from rlt.rl.interventions import InterventionConfig, InterventionRule
 from rlt.rl.replay import ChunkReplayBuffer
 from rlt.rl_token.model import RLToken, rl_token_inputs
+from rlt.utils import atomic_torch_save
 from rlt.vla.model import VLA
 from rlt.vla.policy import VLAPolicy, obs_to_batch
 
@@ -318,20 +318,6 @@ def params_hash(cfg: TrainOnlineConfig, task: str, seed: int, vla_hash: str | No
     blob = json.dumps({"config": d, "task": task, "seed": seed, "vla": vla_hash, "rl_token": rl_token_hash,
                        "warmup": warmup_hash, "format": CHECKPOINT_FORMAT}, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()
-
-
-def atomic_torch_save(obj, path: Path) -> None:
-    """Temp file in the same folder, then os.replace: a kill leaves the old file or the new one."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(obj, f)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def load_checkpoint(path: Path) -> dict:

@@ -10,7 +10,6 @@ policy). Writes go to a temp file in the same folder, then `os.replace` (atomic)
 from __future__ import annotations
 
 import os
-import tempfile
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -18,7 +17,7 @@ from typing import Any
 import torch
 
 from rlt.rl_token.model import RLToken, RLTokenConfig
-from rlt.utils import default_device, state_dict_hash
+from rlt.utils import atomic_torch_save, default_device, state_dict_hash
 from rlt.vla.model import VLA, VLAConfig
 
 FORMAT_VERSION = 1
@@ -26,20 +25,6 @@ FORMAT_VERSION = 1
 
 class CheckpointMismatchError(ValueError):
     """An RL-token checkpoint was paired with a VLA other than the one it was trained against."""
-
-
-def _atomic_save(obj: Any, path: str | os.PathLike) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(obj, f)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _load(path, kind: str) -> dict:
@@ -62,7 +47,7 @@ def save_vla(vla: VLA, path: str | os.PathLike, meta: dict | None = None) -> str
     """Write the VLA (config, weights, normalization); returns its content hash."""
     sd = {k: v.detach().cpu().clone() for k, v in vla.state_dict().items()}
     h = state_dict_hash(sd)
-    _atomic_save({"kind": "vla", "format_version": FORMAT_VERSION, "config": asdict(vla.config),
+    atomic_torch_save({"kind": "vla", "format_version": FORMAT_VERSION, "config": asdict(vla.config),
                   "state_dict": sd, "hash": h, "meta": meta or {}}, path)
     return h
 
@@ -81,7 +66,7 @@ def save_rl_token(rl_token: RLToken, path: str | os.PathLike, vla: VLA | str, me
     """Write the RL token, recording the hash of the VLA (object or hash string) it was trained against."""
     sd = {k: v.detach().cpu().clone() for k, v in rl_token.state_dict().items()}
     h = state_dict_hash(sd)
-    _atomic_save({"kind": "rl_token", "format_version": FORMAT_VERSION, "config": asdict(rl_token.config),
+    atomic_torch_save({"kind": "rl_token", "format_version": FORMAT_VERSION, "config": asdict(rl_token.config),
                   "state_dict": sd, "hash": h, "vla_hash": vla if isinstance(vla, str) else vla_hash(vla),
                   "meta": meta or {}}, path)
     return h
