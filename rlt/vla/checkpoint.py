@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import os
 from dataclasses import asdict
-from pathlib import Path
-from typing import Any
 
 import torch
 
