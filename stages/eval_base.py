@@ -48,7 +48,8 @@ def main(task: str, params_path: str, vla_dir: str, report_dir: str) -> None:
     os.close(fd)
     df.to_parquet(tmp, index=False)
     os.replace(tmp, out / "episodes.parquet")
-    summary = summarize(df)
+    # NaN (e.g. mean seconds of successes when there are none) is not valid JSON: write null.
+    summary = summarize(df).astype(object).where(lambda d: d.notna(), None)
     write_json(out / "metrics.json", {"task": task, "vla": str(vla_path), "execute_steps": cfg.execute_steps,
                                       "wall_seconds": round(time.perf_counter() - t0, 1),
                                       "settings": {r["setting"]: r for r in summary.to_dict("records")}})
