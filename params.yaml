@@ -58,6 +58,9 @@ train_online:  # rlt.rl.online.TrainOnlineConfig (DVC matrix: task x seed); size
   tasks: [ethernet, charger, screw, zip_tie]
   seeds: [0, 1, 2]
   rlt:  # rlt.rl.config.RLTConfig overrides (state_dim and seed are set by the run)
+    chunk: 10  # C: RL action chunk (paper)
+    stride: 2  # chunk subsampling stride (paper)
+    gamma: 0.99  # per control step; a chunk backs up gamma^n
     warmup_steps: 5000  # = warmup.steps: the warmup stage's buffer already holds them (topped up if short)
     utd_ratio: 5
     batch_size: 256
