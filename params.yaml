@@ -64,7 +64,11 @@ train_online:  # rlt.rl.online.TrainOnlineConfig (DVC matrix: task x seed); size
     warmup_steps: 5000  # = warmup.steps: the warmup stage's buffer already holds them (topped up if short)
     utd_ratio: 5
     batch_size: 256
-    beta: 0.1
+    # beta: BC weight on ||a - ref||^2 (summed over the 14 dims, mean over the C steps). Ethernet,
+    # seed 0, 20 episodes, final eval on 10 seeds: beta 0.1 collapsed (0/10, the actor drifted
+    # ~0.3 per dim from the reference and failed), beta 1.0 0/10 after 10 episodes, beta 5.0 7/10
+    # (base 4/10 on the same seeds). One seed: a first measurement, not a tuned value.
+    beta: 5.0
   # task -> rlt overrides. The paper uses 3x512 networks for screw ({screw: {hidden_dims: [512, 512, 512]}});
   # that is ~4x the learner cost per update, i.e. a ~30 min screw run here, so it is left off by default.
   task_rlt: {}
