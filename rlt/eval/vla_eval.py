@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 from rlt.envs.registry import make_env
 from rlt.eval.rollout import evaluate, eval_seeds
+from rlt.rl.online import replans_next, with_images
 
 SETTING_SEED_BASE = {"critical": 0, "full": 100_000}
 
@@ -37,6 +38,21 @@ class EvalBaseConfig:
         return self.episodes_critical if setting == "critical" else self.episodes_full
 
 
+class RenderOnReplan:
+    """The VLA reads the cameras only when it re-plans, so render just then. Rendering is most
+    of a step (benchmarks/env_speed.py, ethernet: 10.8 ms rendered vs 0.75 ms unrendered) and
+    does not touch the physics, so the episode rows are unchanged."""
+
+    def __init__(self, policy, env):
+        self.policy, self.env = policy, env
+
+    def reset(self, seed=None):
+        self.policy.reset(seed)
+
+    def act(self, obs):
+        return self.policy.act(with_images(self.env, obs) if replans_next(self.policy) else obs)
+
+
 def _worker(args) -> list[dict]:
     vla_path, task, setting, seeds, execute_steps, labels = args
     import torch
@@ -46,8 +62,8 @@ def _worker(args) -> list[dict]:
 
     torch.set_num_threads(1)
     vla = load_vla(vla_path, device="cpu")
-    env = make_env(task, setting, image_size=vla.config.image_size, render=True)
-    policy = VLAPolicy(vla, execute_steps=execute_steps, instruction=env.instruction)
+    env = make_env(task, setting, image_size=vla.config.image_size, render=False)
+    policy = RenderOnReplan(VLAPolicy(vla, execute_steps=execute_steps, instruction=env.instruction), env)
     with torch.no_grad():
         rows = evaluate(env, policy, seeds, **labels)
     env.close()

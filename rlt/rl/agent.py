@@ -140,14 +140,19 @@ class RLTAgent:
             q1, q2 = self.critic(b["x"], b["action"])
         q1, q2 = q1.float(), q2.float()
         loss = (q1 - target).pow(2).mean() + (q2 - target).pow(2).mean()
-        _check_finite("critic loss", loss, self.num_critic_updates)
-        self.critic_opt.zero_grad(set_to_none=True)
-        loss.backward()
-        grad_norm = nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.grad_clip)
-        _check_finite("critic grad norm", grad_norm, self.num_critic_updates)
-        self.critic_opt.step()
+        grad_norm = self._step("critic", loss, self.critic, self.critic_opt)
         return {"critic/loss": loss.item(), "critic/q1": q1.mean().item(), "critic/target": target.mean().item(),
                 "critic/grad_norm": grad_norm.item()}
+
+    def _step(self, name: str, loss: torch.Tensor, net: nn.Module, opt) -> torch.Tensor:
+        """One optimizer step; a non-finite loss or grad norm stops before the weights change."""
+        _check_finite(f"{name} loss", loss, self.num_critic_updates)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        grad_norm = nn.utils.clip_grad_norm_(net.parameters(), self.cfg.grad_clip)
+        _check_finite(f"{name} grad norm", grad_norm, self.num_critic_updates)
+        opt.step()
+        return grad_norm
 
     def _update_actor(self, b: dict[str, torch.Tensor]) -> dict[str, float]:
         cfg = self.cfg
@@ -157,12 +162,7 @@ class RLTAgent:
             q = self.critic.q1(b["x"], a).float()
         bc = bc_distance(a.float(), b["reference"], cfg.bc_reduction)
         loss = (-q + cfg.beta * bc).mean()
-        _check_finite("actor loss", loss, self.num_critic_updates)
-        self.actor_opt.zero_grad(set_to_none=True)
-        loss.backward()
-        grad_norm = nn.utils.clip_grad_norm_(self.actor.parameters(), cfg.grad_clip)
-        _check_finite("actor grad norm", grad_norm, self.num_critic_updates)
-        self.actor_opt.step()
+        grad_norm = self._step("actor", loss, self.actor, self.actor_opt)
         return {"actor/loss": loss.item(), "actor/q": q.mean().item(), "actor/bc": bc.mean().item(),
                 "actor/grad_norm": grad_norm.item(), "actor/ref_dropped_frac": dropped.float().mean().item()}
 

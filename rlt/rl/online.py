@@ -168,6 +168,11 @@ class FrozenVLA:
         return self._x(batch, z), ref.cpu().numpy().astype(np.float32)
 
 
+def replans_next(policy: VLAPolicy) -> bool:
+    """True when the policy's next `act` samples a new chunk (the only call that reads images)."""
+    return policy.chunk is None or policy.index >= policy.execute_steps
+
+
 def with_images(env, obs: dict) -> dict:
     """The env runs with render=False; cameras are rendered only where the VLA or the RL token
     reads them (chunk boundaries and stride offsets), not at every control step (~3-5 ms each)."""
@@ -204,8 +209,7 @@ class Rollout:
         # Critical-phase handoff: in the full task the base VLA drives until the detector fires.
         if setting == "full":
             while not info["critical_phase"] and not (term or trunc):
-                replan = base.chunk is None or base.index >= base.execute_steps
-                obs, _, term, trunc, info = env.step(base.act(with_images(env, obs) if replan else obs))
+                obs, _, term, trunc, info = env.step(base.act(with_images(env, obs) if replans_next(base) else obs))
                 steps += 1
         pre_steps = steps
         while not (term or trunc):
