@@ -8,7 +8,6 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-import torch
 import yaml
 from click.testing import CliRunner
 
@@ -74,10 +73,12 @@ def test_pretrain_and_finetune_write_checkpoints_and_reports(pipeline):
 
 
 def test_checkpoint_round_trip_is_bit_identical(pipeline):
+    """The reloaded weights hash to what the finetune stage recorded for the in-memory model."""
+    from rlt.vla.checkpoint import vla_hash
+
     tmp, _ = pipeline
-    a, b = load_vla(tmp / "vla" / "ethernet.pt", "cpu"), load_vla(tmp / "vla" / "ethernet.pt", "cpu")
-    for (ka, va), (kb, vb) in zip(a.state_dict().items(), b.state_dict().items()):
-        assert ka == kb and torch.equal(va, vb)
+    recorded = json.loads((tmp / "rep" / "ethernet" / "metrics.json").read_text())["vla_hash"]
+    assert vla_hash(load_vla(tmp / "vla" / "ethernet.pt", "cpu")) == recorded
 
 
 def test_eval_base_writes_episode_rows(pipeline):
