@@ -29,7 +29,11 @@ pretrain_vla:  # rlt.vla.recipes.PretrainConfig
 finetune_vla:  # rlt.vla.recipes.FinetuneConfig (per task; Alg. 1 lines 1-3)
   rl_token: {}  # rlt.rl_token.model.RLTokenConfig overrides (defaults: 2+2 layers, width 128, context dropout 0.9)
   train:
-    steps: 600  # paper: 2000-10000 on real robot data; sized for 2 CPU cores here
+    # paper: 2000-10000 on real robot data; sized for 2 CPU cores here. 1500 steps with 4 flow
+    # samples per frame vs 600 x 1 (same base VLA, 40 critical eval episodes): charger 0.02 -> 0.20,
+    # ethernet 0.30 -> 0.33; ~8 min per task on a free core instead of ~3.
+    steps: 1500
+    flow_samples: 4  # (noise, t) draws per frame per backbone pass (the expert is ~1/5 of the cost)
     batch_size: 32
     lr: 0.0001
     rl_token_lr: 0.0003
@@ -56,7 +60,9 @@ warmup:  # rlt.rl.online.WarmupConfig (per task; Alg. 1 "t < N_warm"); buffer ge
 
 train_online:  # rlt.rl.online.TrainOnlineConfig (DVC matrix: task x seed); sized for ~5-10 min per run on one core
   tasks: [ethernet, charger, screw, zip_tie]
-  seeds: [0, 1, 2]
+  # One seed per online run keeps the default `dvc repro` within ~90 min on 2 cores; 3 seeds
+  # (the reported intervals): dvc exp run $(python -m rlt.profiles three_seeds)
+  seeds: [0]
   rlt:  # rlt.rl.config.RLTConfig overrides (state_dim and seed are set by the run)
     chunk: 10  # C: RL action chunk (paper)
     stride: 2  # chunk subsampling stride (paper)
@@ -97,7 +103,7 @@ report:  # the videos and report stages
 ablations:  # rlt/ablations.py: variants of train_online (same loop, a few keys each), on one task
   task: ethernet
   run: [rlt_no_rl_token, rlt_no_chunk, rlt_no_bc, rlt_no_pass_through]  # DVC matrix
-  seeds: [0, 1, 2]  # DVC matrix
+  seeds: [0]  # DVC matrix (three_seeds profile: [0, 1, 2])
   variants:
     rlt_no_rl_token: {state: resnet10}  # x = frozen ResNet-10 features + proprio (own warmup data)
     # C=1: utd 2 per control step ~ RLT's 2.5 (5 per stride-2 transition); the VLA reference is
@@ -114,7 +120,7 @@ pretrain_resnet:  # rlt.vision.pretrain.ResNetPretrainConfig: stands in for Imag
 baselines:  # rlt/baselines/runner.py: DVC matrix method x task x seed, RLT's env, interventions and budget
   run: [hil_serl, pld, dsrl, dagger]
   tasks: [ethernet]  # the paper compares baselines on Ethernet
-  seeds: [0, 1, 2]
+  seeds: [0]  # three_seeds profile: [0, 1, 2]
   hil_serl: {}  # rlt.baselines.hil_serl.HILSERLConfig overrides
   # PLD: 20 base-policy rollouts for the Cal-QL critic (paper: 50), for compute: 50 add ~5 min per run here
   pld: {pretrain_episodes: 20}

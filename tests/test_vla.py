@@ -174,3 +174,20 @@ def test_policy_replans_every_prefix():
     a = pol.act(obs, "x")
     pol.reset(seed=3)
     np.testing.assert_array_equal(a, pol.act(obs, "x"))
+
+
+def test_flow_samples_repeat_each_frame_with_its_own_draws():
+    """K flow samples = the K=1 loss on the batch with every frame repeated K times (z computed once)."""
+    rng = np.random.default_rng(0)
+    ds = ChunkDataset([episode(rng, T=6)])
+    vla = tiny_vla()
+    b = collate_chunks([ds[i] for i in range(6)])
+    g = torch.Generator().manual_seed(0)
+    noise, t = torch.randn(12, 50, ACTION_DIM, generator=g), torch.rand(12, generator=g)
+    rep = collate_chunks([ds[i] for i in range(6) for _ in range(2)])
+    with torch.no_grad():
+        k2 = vla.vla_loss(b, noise=noise, t=t, flow_samples=2)
+        flat = vla.vla_loss(rep, noise=noise, t=t)
+    torch.testing.assert_close(k2, flat)
+    with pytest.raises(ValueError, match="flow_samples"):
+        TrainConfig(flow_samples=0)

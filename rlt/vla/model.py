@@ -362,18 +362,27 @@ class VLA(nn.Module):
 
     # --- action expert ---------------------------------------------------------------------------
     def vla_loss(self, batch, z: torch.Tensor | None = None, noise: torch.Tensor | None = None,
-                 t: torch.Tensor | None = None) -> torch.Tensor:
+                 t: torch.Tensor | None = None, flow_samples: int = 1) -> torch.Tensor:
         """L_vla: flow-matching MSE on the valid steps of the chunk (normalized units).
 
         `z` reuses an already computed embedding (joint fine-tuning); `noise`/`t` fix the random
-        draws (e.g. for a low-variance evaluation of the loss).
+        draws (e.g. for a low-variance evaluation of the loss). `flow_samples` K > 1 draws K
+        (noise, t) pairs per frame from one backbone pass: the expert is a small fraction of the
+        cost, so K lowers the variance of the expert's gradient almost for free (`noise`/`t`
+        then have K*B rows, frame-major repeated).
         """
         if z is None:
             z = self.embed(batch)
-        memory = self.expert.memory(z, self._valid(batch))
+        valid = self._valid(batch)
         dev = self.device
         a = self.normalize_actions(torch.as_tensor(batch["actions"], dtype=torch.float32, device=dev))
         mask = torch.as_tensor(batch["action_mask"], device=dev).float()
+        memory = self.expert.memory(z, valid)
+        if flow_samples > 1:  # repeat the expert's memory (not z): its keys/values are computed once
+            rep = lambda x: x.repeat_interleave(flow_samples, 0)
+            memory = {"kv": [(rep(k), rep(v)) for k, v in memory["kv"]], "mask": rep(memory["mask"]),
+                      "cond": rep(memory["cond"])}
+            a, mask = rep(a), rep(mask)
         B = a.shape[0]
         if noise is None:
             noise = torch.randn_like(a)

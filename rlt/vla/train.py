@@ -36,12 +36,13 @@ class TrainConfig:
     min_lr_ratio: float = 0.1  # cosine decays to min_lr_ratio * peak lr at the last step
     grad_clip: float = 1.0  # max grad norm, applied per module (VLA and RL token separately); 0 = off
     alpha: float = 1.0  # finetune only: weight of L_vla; 0 freezes the VLA (no VLA gradients at all)
+    flow_samples: int = 1  # (noise, t) draws per frame per backbone pass (see VLA.vla_loss)
     seed: int = 0  # seeds data order and all training noise
     log_every: int = 50  # history row every this many steps (and at the last step)
     progress: bool = True  # show a tqdm progress bar
 
     def __post_init__(self):
-        for name in ("steps", "batch_size", "log_every"):
+        for name in ("steps", "batch_size", "log_every", "flow_samples"):
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v > 0):
                 raise ValueError(f"TrainConfig.{name} must be a positive int, got {v!r}")
@@ -137,7 +138,7 @@ def pretrain(vla: VLA, dataset: ChunkDataset, cfg: TrainConfig, fit_normalizatio
         f = lr_factor(step, cfg)
         for g in opt.param_groups:
             g["lr"] = g["peak_lr"] * f
-        loss = vla.vla_loss(next(batches))
+        loss = vla.vla_loss(next(batches), flow_samples=cfg.flow_samples)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         gn = _clip(vla, cfg.grad_clip)
@@ -178,7 +179,7 @@ def finetune_with_rl_token(vla: VLA, rl_token: RLToken, dataset: ChunkDataset, c
             with torch.set_grad_enabled(not frozen):
                 z = vla.embed(batch)
             loss_ro = rl_token.loss(rl_token_inputs(vla, z, rl_token.config))
-            loss_vla = vla.vla_loss(batch, z=z) if not frozen else torch.zeros(())
+            loss_vla = vla.vla_loss(batch, z=z, flow_samples=cfg.flow_samples) if not frozen else torch.zeros(())
             loss = loss_ro + cfg.alpha * loss_vla
             opt.zero_grad(set_to_none=True)
             loss.backward()
