@@ -1,7 +1,8 @@
 """Speed of online RLT (rlt/rl/online.py) on this machine, in one run:
 
-- simulated robot seconds per wall second during online RL (synchronous loop: rollout with the
-  frozen VLA + RL token + rendering, then the learner's UTD catch-up after every chunk),
+- simulated robot seconds per wall second during online RL, for the synchronous loop (rollout
+  with the frozen VLA + RL token + rendering, then the learner's UTD catch-up after every chunk)
+  and for the async learner process (rlt/rl/learner.py: the two use the two cores),
 - learner critic updates per second (time inside agent.update only),
 - the learner's achieved GFLOP/s (torch FlopCounterMode per update x updates/s) as a fraction of
   the plain one-thread fp32 matmul peak measured in the same run (benchmarks/learner_speed.py).
@@ -9,12 +10,13 @@
 Uses data/vla/<task>.pt and its RL token if they exist, else default-size untrained ones (same
 compute; the untrained VLA holds the plug and hovers, so episodes run to the time limit).
 
-    python benchmarks/online_speed.py [--task ethernet] [--episodes 3] [--utd 5]
+    python benchmarks/online_speed.py [--task ethernet] [--episodes 3] [--utd 5] [--learner sync,async] [--bf16]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -53,15 +55,17 @@ def main():
     p.add_argument("--batch-size", type=int, default=256)
     p.add_argument("--warmup-steps", type=int, default=300)
     p.add_argument("--time-limit", type=float, default=12.0, help="critical-phase time limit (s)")
+    p.add_argument("--learner", default="sync,async", help="comma-separated learner modes, each timed in turn")
+    p.add_argument("--bf16", action="store_true", help="CPU bf16 autocast in the actor-critic")
     args = p.parse_args()
     torch.set_num_threads(1)
     vla, tok, kind = models(args.task)
-    # Untrained models: a strong BC weight and a first burst of updates make the actor copy the
-    # (gripper-closed, hovering) reference, so episodes last the time limit as real ones do.
-    untrained = kind != "trained"
+    # A first burst of updates with the params' BC weight makes the actor copy the reference (for
+    # untrained models: gripper closed, hovering), so episodes last as real ones do.
     cfg = TrainOnlineConfig(rlt=RLTConfig(utd_ratio=args.utd, batch_size=args.batch_size,
-                                          warmup_steps=args.warmup_steps, beta=5.0 if untrained else 0.1),
-                            episodes_critical=args.episodes, initial_updates=300 if untrained else 0, eval_every=10**6,
+                                          warmup_steps=args.warmup_steps, beta=5.0,
+                                          bf16_autocast=args.bf16),
+                            episodes_critical=args.episodes, initial_updates=300, eval_every=10**6,
                             eval_episodes=0, checkpoint_every=10**6, env={"critical_time_limit": args.time_limit})
 
     from rlt.rl import agent as agent_mod
@@ -87,30 +91,39 @@ def main():
         return out
 
     agent_mod.RLTAgent.update = timed_update
-    ckpt = Path("/tmp") / f"online_speed_{args.task}.pt"
-    ckpt.unlink(missing_ok=True)
     peak = matmul_peak_gflops(torch.float32, 2.0)
-    res = train_online(cfg, args.task, 0, vla, tok, ckpt,
-                       log=lambda m: timing.update(on=timing["on"] or "learning starts" in m))
-    ckpt.unlink(missing_ok=True)
-    train = [r for r in res["rows"] if r["phase"] == "train"]
-    robot = sum(r["seconds"] for r in train)
-    wall = sum(r["wall_seconds"] for r in train)
-    ups = timing["n"] / timing["s"]
-    ups_cpu = timing["n"] / timing["cpu"]
-    gflops = (timing["flops"] or 0) * ups_cpu / 1e9
-    print(f"torch {torch.__version__}, 1 thread, {kind} VLA ({vla.config.image_size}px, d={vla.config.d_model}, "
-          f"{vla.config.n_layers} layers, {vla.config.num_flow_steps} flow steps), RL token {tok.config.token_dim}, "
-          f"actor/critic {'x'.join(map(str, cfg.rlt.hidden_dims))}, batch {args.batch_size}, UTD {args.utd}")
-    print(f"online RL ({len(train)} episodes, {robot:.1f} robot s in {wall:.1f} wall s): "
-          f"{robot / wall:.2f} robot s per wall s")
-    print(f"  learner: {timing['n']} updates in {timing['s']:.1f} s = {ups:.1f} updates/s wall "
-          f"[{ups_cpu:.1f}/s per CPU second]; {wall - timing['s']:.1f} s rollout (env + render + VLA + RL token)")
-    print(f"  learner {timing['flops'] / 1e6:.0f} MFLOP/update, {gflops:.1f} GFLOP/s = {gflops / peak['cpu']:.0%} of the "
-          f"plain fp32 matmul peak {peak['cpu']:.1f} GFLOP/s (one thread, same run)")
+    print(f"torch {torch.__version__}, 1 thread per process, {kind} VLA ({vla.config.image_size}px, "
+          f"d={vla.config.d_model}, {vla.config.n_layers} layers, {vla.config.num_flow_steps} flow steps), "
+          f"RL token {tok.config.token_dim}, actor/critic {'x'.join(map(str, cfg.rlt.hidden_dims))}, "
+          f"batch {args.batch_size}, UTD {args.utd}{', bf16 autocast' if args.bf16 else ''}; "
+          f"plain fp32 matmul peak {peak['cpu']:.1f} GFLOP/s (one thread, this run)")
     need = args.utd * 50 / cfg.rlt.stride
-    print(f"  at UTD {args.utd} the learner needs {need:.0f} updates per robot second: learner alone caps the "
-          f"synchronous loop at {ups / need:.2f} robot s per wall s")
+    for mode in args.learner.split(","):
+        timing.update(n=0, s=0.0, cpu=0.0, on=False)
+        ckpt = Path("/tmp") / f"online_speed_{args.task}_{mode}.pt"
+        ckpt.unlink(missing_ok=True)
+        res = train_online(dataclasses.replace(cfg, learner=mode), args.task, 0, vla, tok, ckpt,
+                           log=lambda m: timing.update(on=timing["on"] or "learning starts" in m))
+        ckpt.unlink(missing_ok=True)
+        train = [r for r in res["rows"] if r["phase"] == "train"]
+        robot = sum(r["seconds"] for r in train)
+        wall = sum(r["wall_seconds"] for r in train)
+        if mode == "async":  # timed inside the learner process
+            st = res["learner"]
+            timing.update(n=st["updates"], s=st["update_seconds"], cpu=st["update_cpu_seconds"])
+        ups, ups_cpu = timing["n"] / timing["s"], timing["n"] / timing["cpu"]
+        gflops = (timing["flops"] or 0) * ups_cpu / 1e9
+        print(f"[{mode} learner] online RL ({len(train)} episodes, {robot:.1f} robot s in {wall:.1f} wall s): "
+              f"{robot / wall:.2f} robot s per wall s")
+        print(f"  learner: {timing['n']} updates in {timing['s']:.1f} s = {ups:.1f} updates/s wall "
+              f"[{ups_cpu:.1f}/s per CPU second]"
+              + (f"; rollout waited {res['learner']['waited_seconds']:.1f} s for it" if mode == "async" else
+                 f"; {wall - timing['s']:.1f} s rollout (env + render + VLA + RL token)"))
+        if timing["flops"]:  # counted in-process (the sync pass, or the initial burst's updates)
+            print(f"  learner {timing['flops'] / 1e6:.0f} MFLOP/update, {gflops:.1f} GFLOP/s = "
+                  f"{gflops / peak['cpu']:.0%} of the plain fp32 matmul peak")
+        print(f"  at UTD {args.utd} the learner needs {need:.0f} updates per robot second: the learner alone "
+              f"caps online RL at {ups / need:.2f} robot s per wall s")
 
 
 if __name__ == "__main__":

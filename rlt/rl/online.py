@@ -14,14 +14,16 @@
       every executed RL-segment step goes to the stride-2 chunk replay (human actions replace
               the reference); only those steps are stored and trained on;
       after every chunk: the learner catches up to `utd_ratio` critic updates per stored
-              transition (synchronous, deterministic);
+              transition (`learner: sync`, deterministic), or a learner process trains
+              meanwhile and the rollout picks up its newest actor weights (`learner: async`,
+              rlt/rl/learner.py);
     every `eval_every` episodes: deterministic actor on fixed evaluation seeds (the same seeds
               as the base VLA's `eval_base`), no interventions, nothing stored;
     every `checkpoint_every` episodes: an atomic checkpoint keyed by the run's params hash.
 
-Synchronous only: rollout and learner alternate in one process (the paper runs them
-asynchronously). An async learner process is not implemented; see benchmarks/online_speed.py
-for what that costs in robot seconds per wall second.
+The DVC results use the synchronous loop (same seed, same result); the paper runs rollout and
+learner asynchronously, which `learner: async` does with a second process.
+benchmarks/online_speed.py measures both in robot seconds per wall second.
 """
 
 from __future__ import annotations
@@ -47,6 +49,7 @@ from rlt.eval.rollout import eval_seeds
 from rlt.rl.agent import RLTAgent
 from rlt.rl.config import RLTConfig
 from rlt.rl.interventions import InterventionConfig, InterventionRule
+from rlt.rl.learner import AsyncLearner, SyncLearner
 from rlt.rl.replay import ChunkReplayBuffer
 from rlt.rl_token.model import RLToken, rl_token_inputs
 from rlt.utils import atomic_torch_save
@@ -90,8 +93,18 @@ class TrainOnlineConfig:
     env: dict[str, Any] = field(default_factory=dict)  # rlt.envs.base.EnvConfig overrides (time limits...)
     teleop: dict[str, Any] = field(default_factory=dict)  # TeleopConfig overrides for the operator
     threads: int = 1  # torch threads (one run per core is the efficient layout here)
+    # "sync": rollout and updates alternate in one process (deterministic; the DVC results).
+    # "async": a learner process trains while the rollout acts (rlt/rl/learner.py); it is behind
+    # by at most `async_max_lag` updates (250 ~ 2 s of robot data at UTD 5). Two processes: with
+    # two runs side by side (`rlt.repro -j 2`) it only adds contention.
+    learner: str = "sync"
+    async_max_lag: int = 250
 
     def __post_init__(self):
+        if self.learner not in ("sync", "async"):
+            raise ValueError(f"learner must be 'sync' or 'async', got {self.learner!r}")
+        if self.async_max_lag < 0:
+            raise ValueError(f"async_max_lag must be >= 0, got {self.async_max_lag!r}")
         for k in ("episodes_critical", "initial_updates", "eval_episodes"):
             if getattr(self, k) < 0:
                 raise ValueError(f"{k} must be >= 0, got {getattr(self, k)!r}")
@@ -335,6 +348,8 @@ def params_hash(cfg: TrainOnlineConfig, task: str, seed: int, vla_hash: str | No
     anything else a variant depends on, e.g. its method name and image encoder's hash)."""
     d = to_dict(cfg)
     d.pop("tasks"), d.pop("seeds")
+    if d["learner"] == "sync":  # the synchronous loop is the one that always was: same hash as before
+        d.pop("learner"), d.pop("async_max_lag")
     blob = {"config": d, "task": task, "seed": seed, "vla": vla_hash, "rl_token": rl_token_hash,
             "warmup": warmup_hash, "format": CHECKPOINT_FORMAT}
     if extra:  # absent for plain RLT runs, so their hashes (and resumable checkpoints) are unchanged
@@ -394,6 +409,7 @@ def train_online(cfg: TrainOnlineConfig, task: str, seed: int, vla: VLA, rl_toke
         s["robot_steps"], s["data_steps"] = int(warmup["robot_steps"]), buf.num_steps
 
     def save():
+        learner.sync_state()  # async: the learner's agent and sampler, after it caught up
         atomic_torch_save({"format": CHECKPOINT_FORMAT, "params_hash": run_hash, "task": task, "seed": seed,
                            "config": to_dict(cfg), "state": s, "agent": agent.state_dict(),
                            "buffer": buf.state_dict(), "rng": _rng_state(rng, ro)}, ckpt_path)
@@ -425,15 +441,12 @@ def train_online(cfg: TrainOnlineConfig, task: str, seed: int, vla: VLA, rl_toke
         return result()
 
     wall0 = time.perf_counter() - s["wall"]
-
-    def learner_step():
-        # UTD: `utd_ratio` critic updates per stored transition since learning started.
-        L = s["learning"]
-        owed = rcfg.utd_ratio * (buf.num_added - L["added"]) - (agent.num_critic_updates - L["updates"])
-        for _ in range(max(0, owed)):
-            agent.update(buf.sample(rcfg.batch_size, rng))  # FloatingPointError on NaN: stop, keep checkpoint
-
-    ro.after_chunk = learner_step
+    # UTD: `utd_ratio` critic updates per stored transition since learning started, caught up
+    # after every chunk (sync) or by the learner process (async). A NaN raises FloatingPointError
+    # and stops the run with the last checkpoint intact.
+    learner = (AsyncLearner(agent, buf, rng, rcfg, max_lag=cfg.async_max_lag, threads=cfg.threads, log=log)
+               if cfg.learner == "async" else SyncLearner(agent, buf, rng, rcfg))
+    ro.after_chunk = learner.after_chunk
 
     def stored(row):
         s["robot_steps"] += row["steps"]
@@ -448,13 +461,29 @@ def train_online(cfg: TrainOnlineConfig, task: str, seed: int, vla: VLA, rl_toke
         s["rows"].append(episode_row(task, method, seed, s["warmup_episode"], "warmup", row) | stored(row))
         s["warmup_episode"] += 1
     # Learning starts: a first burst on the warmup data, then the UTD budget counts from here.
-    if s["learning"] is None:
-        for _ in range(cfg.initial_updates if len(buf) else 0):
-            agent.update(buf.sample(rcfg.batch_size, rng))
-        s["learning"] = {"added": buf.num_added, "updates": agent.num_critic_updates}
+    first = s["learning"] is None
+    s["learning"] = learner.start(s["learning"], cfg.initial_updates)
+    if first:
         log(f"train_online {task}/{seed}: learning starts with {len(buf)} transitions, "
-            f"{agent.num_critic_updates} initial updates")
+            f"{agent.num_critic_updates} initial updates ({cfg.learner} learner)")
+    try:
+        _train_episodes(cfg, task, seed, method, schedule, ro, s, learner, stored, save, log, stop_after_episodes)
+        learner.sync_state()
+    finally:
+        learner.close()
+    s["done"] = True
+    s["wall"] = time.perf_counter() - wall0
+    save()
+    ro.env.close()
+    if cfg.learner == "async":  # the learner process's own timing (benchmarks/online_speed.py)
+        log(f"train_online {task}/{seed}: async learner {learner.stats}, rollout waited {learner.waited:.1f} s")
+        return result() | {"learner": {**learner.stats, "waited_seconds": learner.waited}}
+    return result()
 
+
+def _train_episodes(cfg, task, seed, method, schedule, ro, s, learner, stored, save, log, stop_after_episodes):
+    """The training episodes of `train_online` (Alg. 1's outer loop), evaluation rounds and checkpoints."""
+    agent = ro.agent
     while s["episode"] < len(schedule):
         ep, setting = s["episode"], schedule[s["episode"]]
         row = ro.episode(TRAIN_SEED_BASE + 10_000 * seed + ep, setting, "train")
@@ -463,6 +492,7 @@ def train_online(cfg: TrainOnlineConfig, task: str, seed: int, vla: VLA, rl_toke
         log(f"train_online {task}/{seed} ep {ep} [{setting}]: success={row['success']} steps={row['steps']} "
             f"interventions={row['interventions']} updates={agent.num_critic_updates} wall={s['wall']:.0f}s")
         if s["episode"] % cfg.eval_every == 0 or s["episode"] == len(schedule):
+            learner.catch_up()  # async: evaluate the actor of exactly the budgeted updates
             s["eval_rows"] += evaluate_actor(ro, task, seed, setting, cfg.eval_episodes, s, method)
             ev = [r for r in s["eval_rows"] if r["train_episode"] == s["episode"]]
             log(f"train_online {task}/{seed} eval after {s['episode']} episodes [{setting}]: "
@@ -472,11 +502,6 @@ def train_online(cfg: TrainOnlineConfig, task: str, seed: int, vla: VLA, rl_toke
             raise RunInterrupted(f"stopped after {s['episode']} episodes (no checkpoint written for them)")
         if s["episode"] % cfg.checkpoint_every == 0 and s["episode"] < len(schedule):
             save()
-    s["done"] = True
-    s["wall"] = time.perf_counter() - wall0
-    save()
-    ro.env.close()
-    return result()
 
 
 def evaluate_actor(ro: Rollout, task: str, seed: int, setting: str, n: int, s: dict, method: str = "rlt") -> list[dict]:

@@ -201,18 +201,30 @@ class ChunkReplayBuffer:
         diff = {k: (getattr(other, k), getattr(self, k)) for k in keys if getattr(other, k) != getattr(self, k)}
         if diff:
             raise ValueError(f"ChunkReplayBuffer.extend: config mismatch (other, this): {diff}")
-        n = len(other)
-        order = (np.arange(n) + (other._ptr if n == other.capacity else 0)) % other.capacity
-        for j in order:
-            i = self._ptr
-            for k in _FIELDS:
-                self._data[k][i] = other._data[k][j]
-            self._ptr = (i + 1) % self.capacity
-            self._size = min(self._size + 1, self.capacity)
-            self.num_added += 1
+        n = self.append_transitions(other.recent_transitions(len(other)))
         self.num_steps += other.num_steps
         self.num_intervention_steps += other.num_intervention_steps
         self.num_episodes += other.num_episodes
+        return n
+
+    def recent_transitions(self, k: int) -> dict[str, np.ndarray]:
+        """Copies of the last k transitions written, oldest first (k <= len(self))."""
+        if not 0 <= k <= self._size:
+            raise ValueError(f"recent_transitions: k must be in [0, {self._size}], got {k}")
+        idx = (self._ptr - k + np.arange(k)) % self.capacity
+        return {f: self._data[f][idx].copy() for f in _FIELDS}
+
+    def append_transitions(self, rows: dict[str, np.ndarray]) -> int:
+        """Write finished transitions (as from `recent_transitions`) in order, FIFO like `add`;
+        e.g. the async learner's mirror of the rollout's buffer. Returns how many."""
+        n = len(rows["x"])
+        for j in range(n):
+            i = self._ptr
+            for f in _FIELDS:
+                self._data[f][i] = rows[f][j]
+            self._ptr = (i + 1) % self.capacity
+            self._size = min(self._size + 1, self.capacity)
+            self.num_added += 1
         return n
 
     # --- checkpointing ---------------------------------------------------------------------

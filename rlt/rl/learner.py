@@ -1,0 +1,248 @@
+"""The learner side of online RLT (Alg. 1 lines 13-17): synchronous, or in its own process.
+
+Both keep the same update-to-data accounting: `utd_ratio` critic updates per chunk transition
+stored since learning started (`learning = {"added", "updates"}` marks that point), so a run's
+total number of updates does not depend on the mode.
+
+    SyncLearner   the deterministic mode (tests, DVC results): after every chunk the rollout
+                  process itself runs the updates it owes. Same seed, same result.
+    AsyncLearner  the paper's layout: a learner process (the second core) owns a mirror of the
+                  replay buffer and trains continuously while the rollout process acts. After
+                  every chunk the rollout ships the transitions it wrote, picks up the newest
+                  actor weights, and only waits when the learner is more than `max_lag` updates
+                  behind (it never runs ahead of the UTD budget). Timing decides which weights act
+                  when, so runs are not bit-reproducible; checkpoints and evaluation rounds wait
+                  for the learner to catch up first, so they see exactly the budgeted updates.
+
+The rollout process's `RLTAgent` stays the actor that acts (its own `act_gen` stream); with the
+async learner its networks are refreshed from the learner, and at a checkpoint `sync_state()`
+copies the learner's whole agent and batch-sampler state into it, so a checkpoint has the same
+contents in both modes and either mode can resume it.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import queue
+import time
+import traceback
+from typing import Callable
+
+import numpy as np
+import torch
+
+from rlt.rl.agent import RLTAgent
+from rlt.rl.config import RLTConfig
+from rlt.rl.replay import ChunkReplayBuffer
+
+
+def owed_updates(cfg: RLTConfig, learning: dict, num_added: int, num_updates: int) -> int:
+    """Critic updates due: utd_ratio per transition stored since learning started, minus those done."""
+    return max(0, cfg.utd_ratio * (num_added - learning["added"]) - (num_updates - learning["updates"]))
+
+
+def initial_burst(agent: RLTAgent, buf: ChunkReplayBuffer, rng: np.random.Generator, batch_size: int,
+                  n: int) -> dict:
+    """`n` updates on the warmup data before the actor first acts; returns the `learning` mark."""
+    for _ in range(n if len(buf) else 0):
+        agent.update(buf.sample(batch_size, rng))
+    return {"added": buf.num_added, "updates": agent.num_critic_updates}
+
+
+class SyncLearner:
+    """Updates in the rollout process between chunks (deterministic)."""
+
+    def __init__(self, agent: RLTAgent, buf: ChunkReplayBuffer, rng: np.random.Generator, cfg: RLTConfig):
+        self.agent, self.buf, self.rng, self.cfg = agent, buf, rng, cfg
+        self.learning: dict | None = None
+
+    def start(self, learning: dict | None, initial_updates: int) -> dict:
+        if learning is None:
+            learning = initial_burst(self.agent, self.buf, self.rng, self.cfg.batch_size, initial_updates)
+        self.learning = learning
+        return learning
+
+    def after_chunk(self) -> None:
+        for _ in range(owed_updates(self.cfg, self.learning, self.buf.num_added, self.agent.num_critic_updates)):
+            self.agent.update(self.buf.sample(self.cfg.batch_size, self.rng))  # FloatingPointError on NaN
+
+    def catch_up(self) -> None:
+        """Nothing to do: every owed update ran after the last chunk."""
+
+    def sync_state(self) -> None:
+        """Nothing to do: the rollout's agent and sampler are the learner's."""
+
+    def close(self) -> None:
+        pass
+
+
+def _learner_main(cfg_dict: dict, agent_state: dict, buffer_state: dict, rng_state: dict, learning: dict | None,
+                  initial_updates: int, weights_every: int, threads: int, inbox, outbox) -> None:
+    """The learner process: mirror the buffer from `inbox`, train within the UTD budget, publish weights."""
+    try:
+        torch.set_num_threads(threads)
+        cfg = RLTConfig.from_dict(cfg_dict)
+        agent = RLTAgent(cfg)
+        agent.load_state_dict(agent_state)
+        c = buffer_state["config"]
+        buf = ChunkReplayBuffer(c["capacity"], c["state_dim"], c["action_dim"], c["chunk"], c["stride"], c["gamma"])
+        buf.load_state_dict(buffer_state)
+        rng = np.random.default_rng()
+        rng.bit_generator.state = rng_state
+        if learning is None:
+            learning = initial_burst(agent, buf, rng, cfg.batch_size, initial_updates)
+
+        def publish(kind: str):
+            actor = {k: v.detach().clone() for k, v in agent.actor.state_dict().items()}  # no torn weights
+            outbox.put((kind, agent.num_critic_updates, actor))
+
+        outbox.put(("started", learning))
+        publish("weights")
+        last_published = agent.num_critic_updates
+        stats = {"updates": 0, "update_seconds": 0.0, "update_cpu_seconds": 0.0}  # online updates only
+        while True:
+            owed = owed_updates(cfg, learning, buf.num_added, agent.num_critic_updates)
+            try:  # block for the next message only when there is nothing to train on
+                msg = inbox.get(block=owed == 0, timeout=None if owed == 0 else 0)
+            except queue.Empty:
+                msg = None
+            if msg is not None:
+                if msg[0] == "transitions":
+                    buf.append_transitions(msg[1])
+                elif msg[0] == "state":
+                    outbox.put(("state", agent.state_dict(), rng.bit_generator.state))
+                elif msg[0] == "stop":
+                    outbox.put(("stopped", stats))
+                    return
+                continue
+            w, c = time.perf_counter(), time.thread_time()
+            agent.update(buf.sample(cfg.batch_size, rng))
+            stats["updates"] += 1
+            stats["update_seconds"] += time.perf_counter() - w
+            stats["update_cpu_seconds"] += time.thread_time() - c
+            caught_up = owed_updates(cfg, learning, buf.num_added, agent.num_critic_updates) == 0
+            if caught_up or agent.num_critic_updates - last_published >= weights_every:
+                publish("weights")
+                last_published = agent.num_critic_updates
+    except BaseException as e:  # the rollout process raises it (a NaN stops the run there too)
+        outbox.put(("error", type(e).__name__, f"{e}\n{traceback.format_exc()}"))
+
+
+class AsyncLearner:
+    """A learner process fed by the rollout process (see the module docstring)."""
+
+    def __init__(self, agent: RLTAgent, buf: ChunkReplayBuffer, rng: np.random.Generator, cfg: RLTConfig,
+                 max_lag: int = 250, weights_every: int = 25, threads: int = 1,
+                 log: Callable[[str], None] = print):
+        if max_lag < 0 or weights_every < 1:
+            raise ValueError(f"max_lag must be >= 0 and weights_every >= 1, got {max_lag}, {weights_every}")
+        self.agent, self.buf, self.rng, self.cfg = agent, buf, rng, cfg
+        self.max_lag, self.weights_every, self.threads, self.log = max_lag, weights_every, threads, log
+        self.learning: dict | None = None
+        self.proc = None
+        self.updates = agent.num_critic_updates  # the learner's count, as last reported
+        self.waited = 0.0  # wall seconds the rollout spent waiting for the learner
+        self.stats: dict = {}  # the learner's own timing of its online updates, after close()
+
+    def start(self, learning: dict | None, initial_updates: int) -> dict:
+        ctx = mp.get_context("spawn")
+        self.inbox, self.outbox = ctx.Queue(), ctx.Queue()
+        self.proc = ctx.Process(target=_learner_main, daemon=True, name="rlt-learner", args=(
+            self.cfg.to_dict(), self.agent.state_dict(), self.buf.state_dict(), self.rng.bit_generator.state,
+            learning, initial_updates, self.weights_every, self.threads, self.inbox, self.outbox))
+        self.proc.start()
+        self.sent = self.buf.num_added
+        self.learning = self._expect("started")[1]
+        self._apply(self._expect("weights"))  # the actor acts only after the initial burst
+        return self.learning
+
+    # --- messages -------------------------------------------------------------------------
+
+    def _get(self, block: bool):
+        while True:
+            try:
+                msg = self.outbox.get(timeout=1.0) if block else self.outbox.get_nowait()
+            except queue.Empty:
+                if not block:
+                    return None
+                if not self.proc.is_alive():
+                    raise RuntimeError(f"the learner process died (exit code {self.proc.exitcode})")
+                continue
+            if msg[0] == "error":
+                self.close()
+                exc = FloatingPointError if msg[1] == "FloatingPointError" else RuntimeError
+                raise exc(f"learner process: {msg[2]}")
+            return msg
+
+    def _expect(self, kind: str):
+        """Block for the next message of `kind`, applying weight updates that come before it."""
+        while True:
+            msg = self._get(block=True)
+            if msg[0] == kind:
+                return msg
+            if msg[0] == "weights":
+                self._apply(msg)
+
+    def _apply(self, msg) -> None:
+        _, n, actor = msg
+        self.agent.actor.load_state_dict(actor)
+        self.updates = n
+        self.agent.num_critic_updates = n  # rows and logs report the learner's progress
+
+    def _lag(self) -> int:
+        return owed_updates(self.cfg, self.learning, self.sent, self.updates)
+
+    # --- the rollout's side of the loop -------------------------------------------------------
+
+    def _ship(self) -> None:
+        k = self.buf.num_added - self.sent
+        if k > 0:
+            self.inbox.put(("transitions", self.buf.recent_transitions(k)))
+            self.sent = self.buf.num_added
+
+    def after_chunk(self) -> None:
+        """Ship new transitions, take the newest weights, wait only if the learner lags too far."""
+        self._ship()
+        while (msg := self._get(block=False)) is not None:
+            if msg[0] == "weights":
+                self._apply(msg)
+        t0 = time.perf_counter()
+        while self._lag() > self.max_lag:
+            msg = self._get(block=True)
+            if msg[0] == "weights":
+                self._apply(msg)
+        self.waited += time.perf_counter() - t0
+
+    def catch_up(self) -> None:
+        """Wait until every budgeted update is done (before evaluations and checkpoints)."""
+        self._ship()
+        while self._lag() > 0:
+            msg = self._get(block=True)
+            if msg[0] == "weights":
+                self._apply(msg)
+
+    def sync_state(self) -> None:
+        """Copy the learner's agent (networks, optimizers, update stream, counters) and batch
+        sampler into the rollout's agent and rng, after it has caught up: a checkpoint then holds
+        what a synchronous run's would. The rollout keeps its own `act_gen` stream. After
+        `close()` there is nothing left to copy: the last call before it already did."""
+        if self.proc is None:
+            return
+        self.catch_up()
+        self.inbox.put(("state",))
+        _, state, rng_state = self._expect("state")
+        state["act_gen"] = self.agent.act_gen.get_state()
+        self.agent.load_state_dict(state)
+        self.rng.bit_generator.state = rng_state
+
+    def close(self) -> None:
+        if self.proc is not None and self.proc.is_alive():
+            self.inbox.put(("stop",))
+            try:
+                self.stats = self._expect("stopped")[1]
+            except RuntimeError:  # it died meanwhile: nothing to report
+                pass
+            self.proc.join(timeout=10)
+            if self.proc.is_alive():
+                self.proc.kill()
+        self.proc = None
