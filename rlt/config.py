@@ -188,3 +188,12 @@ def _apply_overrides(raw: dict, overrides: dict[str, Any]) -> dict:
                 raise ConfigError(f"override {dotted}: {p} is not a section")
         node[leaf] = value
     return out
+
+
+def check_ints(obj: Any, minimum: int, *keys: str) -> None:
+    """Each named field of dataclass `obj` must be an int (not a bool) >= minimum; the error
+    names the class and the field, e.g. `PLDConfig.eval_every must be an int >= 1, got 0`."""
+    for k in keys:
+        v = getattr(obj, k)
+        if not isinstance(v, int) or isinstance(v, bool) or v < minimum:
+            raise ValueError(f"{type(obj).__name__}.{k} must be an int >= {minimum}, got {v!r}")

@@ -19,17 +19,13 @@ from rlt.baselines.dsrl import DSRLConfig, DSRLRollout, NoiseSteeredVLA, train_d
 from rlt.data.demos import DatasetWriter, EpisodeData
 from rlt.envs.registry import make_env
 from rlt.rl.online import with_images
-from rlt.rl_token.model import RLToken, RLTokenConfig
 from rlt.utils import config_from_dict, state_dict_hash
-from rlt.vla.checkpoint import load_vla_and_rl_token, save_rl_token, save_vla
 from rlt.vla.dataset import ChunkDataset
-from rlt.vla.model import CAMERAS, make_vla
+from rlt.vla.model import CAMERAS
 from rlt.vla.policy import obs_to_batch
+from test_online import save_tiny_pair
 
 torch.set_num_threads(1)
-TINY_MODEL = {"image_size": 32, "d_model": 32, "n_layers": 1, "n_heads": 2, "expert_d_model": 32,
-              "expert_layers": 1, "expert_heads": 2, "stem_channels": 8, "num_flow_steps": 2}
-TINY_TOKEN = {"width": 32, "token_dim": 16, "n_heads": 2, "enc_layers": 1, "dec_layers": 1}
 HITL = {"interventions": {"patience_chunks": 2, "takeover_chunks": 2}, "env": {"critical_time_limit": 1.5}}
 TINY_DSRL = {**HITL, "episodes_critical": 2, "warmup_steps": 60, "initial_updates": 20, "utd_ratio": 1,
              "batch_size": 16, "hidden_dims": [32, 32], "eval_every": 1, "eval_episodes": 1}
@@ -40,17 +36,7 @@ WALL = ["wall_seconds", "cum_wall_seconds"]
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     """A saved (VLA, RL token) pair, loaded back with its hashes (grippers closed, tiny std)."""
-    tmp = tmp_path_factory.mktemp("tiny_vla")
-    torch.manual_seed(0)
-    vla = make_vla(TINY_MODEL, "cpu")
-    mean = np.zeros(14)
-    mean[[6, 13]] = 1.0
-    vla.set_normalization(np.zeros(28), np.ones(28), mean, np.full(14, 0.01))
-    tok = RLToken(RLTokenConfig.for_vla(vla.config, **TINY_TOKEN))
-    save_vla(vla, tmp / "ethernet.pt")
-    save_rl_token(tok, tmp / "ethernet_rl_token.pt", vla)
-    vla, tok = load_vla_and_rl_token(tmp / "ethernet.pt", tmp / "ethernet_rl_token.pt", "cpu")
-    return vla, tok
+    return save_tiny_pair(tmp_path_factory.mktemp("tiny_vla"))
 
 
 @pytest.fixture(scope="module")

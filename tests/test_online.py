@@ -51,10 +51,9 @@ def tiny_run_config(**overrides) -> TrainOnlineConfig:
     return from_dict(TrainOnlineConfig, d, where="test")
 
 
-@pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    """A saved (VLA, RL token) pair, loaded back with its hashes."""
-    tmp = tmp_path_factory.mktemp("tiny_vla")
+def save_tiny_pair(tmp: Path):
+    """A tiny (VLA, RL token) pair saved under `tmp` as ethernet's and loaded back with its hashes
+    (grippers closed, tiny std: it holds the plug and hovers). Other test modules reuse it."""
     torch.manual_seed(0)
     vla = make_vla(TINY_MODEL, "cpu")
     mean = np.zeros(14)
@@ -63,8 +62,14 @@ def tiny(tmp_path_factory):
     tok = RLToken(RLTokenConfig.for_vla(vla.config, **TINY_TOKEN))
     save_vla(vla, tmp / "ethernet.pt")
     save_rl_token(tok, tmp / "ethernet_rl_token.pt", vla)
-    vla, tok = load_vla_and_rl_token(tmp / "ethernet.pt", tmp / "ethernet_rl_token.pt", "cpu")
-    return tmp, vla, tok
+    return load_vla_and_rl_token(tmp / "ethernet.pt", tmp / "ethernet_rl_token.pt", "cpu")
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """A saved (VLA, RL token) pair, loaded back with its hashes."""
+    tmp = tmp_path_factory.mktemp("tiny_vla")
+    return (tmp, *save_tiny_pair(tmp))
 
 
 def run(tiny, path, cfg=None, **kw):

@@ -42,6 +42,7 @@ import torch
 from torch.utils.data import Dataset
 
 from rlt.baselines.common import check_env_teleop
+from rlt.config import check_ints
 from rlt.config import to_dict
 from rlt.envs.base import CAMERAS, SETTINGS
 from rlt.envs.registry import make_env, make_teleop
@@ -82,14 +83,8 @@ class DAggerConfig:
     threads: int = 1  # torch threads
 
     def __post_init__(self):
-        for k in ("episodes_critical", "eval_episodes"):
-            v = getattr(self, k)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 0:
-                raise ValueError(f"DAggerConfig.{k} must be an int >= 0, got {v!r}")
-        for k in ("rounds", "execute_steps", "rule_every", "threads"):
-            v = getattr(self, k)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise ValueError(f"DAggerConfig.{k} must be an int >= 1, got {v!r}")
+        check_ints(self, 0, "episodes_critical", "eval_episodes")
+        check_ints(self, 1, "rounds", "execute_steps", "rule_every", "threads")
         if self.rounds > max(1, self.episodes_critical):
             raise ValueError(f"DAggerConfig.rounds must be <= episodes_critical ({self.episodes_critical}), "
                              f"got {self.rounds}")

@@ -69,6 +69,7 @@ import numpy as np
 import torch
 
 from rlt.baselines.common import check_env_teleop
+from rlt.config import check_ints
 from rlt.config import to_dict
 from rlt.envs.registry import make_env, make_teleop
 from rlt.envs.teleop import TeleopConfig
@@ -128,15 +129,9 @@ class DSRLConfig:
 
     def __post_init__(self):
         self.hidden_dims = tuple(int(h) for h in self.hidden_dims)
-        for k in ("episodes_critical", "warmup_steps", "initial_updates", "eval_episodes"):
-            v = getattr(self, k)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 0:
-                raise ValueError(f"DSRLConfig.{k} must be an int >= 0, got {v!r}")
-        for k in ("eval_every", "execute_steps", "latent_steps", "batch_size", "critic_updates_per_actor_update", "utd_ratio",
-                  "replay_capacity", "threads"):
-            v = getattr(self, k)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise ValueError(f"DSRLConfig.{k} must be an int >= 1, got {v!r}")
+        check_ints(self, 0, "episodes_critical", "warmup_steps", "initial_updates", "eval_episodes")
+        check_ints(self, 1, "eval_every", "execute_steps", "latent_steps", "batch_size",
+                   "critic_updates_per_actor_update", "utd_ratio", "replay_capacity", "threads")
         for k in ("noise_scale", "actor_lr", "critic_lr", "grad_clip"):
             if not getattr(self, k) > 0:
                 raise ValueError(f"DSRLConfig.{k} must be > 0, got {getattr(self, k)!r}")

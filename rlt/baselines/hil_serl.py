@@ -61,6 +61,7 @@ import torch
 from rlt.baselines.common import check_env_teleop, train_and_evaluate
 from rlt.baselines.sac import SACAgent, SACConfig
 from rlt.baselines.step_replay import StepReplayBuffer, sample_mixed
+from rlt.config import check_ints
 from rlt.data.demos import decode_images, load_dataset, stack_vectors
 from rlt.envs.base import ACTION_DIM, ARM_ACTION_DIM, CAMERAS, PROPRIO_DIM
 from rlt.envs.registry import make_env, make_teleop
@@ -100,14 +101,8 @@ class HILSERLConfig:
     threads: int = 1  # torch threads
 
     def __post_init__(self):
-        for k in ("demo_episodes", "episodes_critical", "initial_updates", "eval_episodes"):
-            v = getattr(self, k)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 0:
-                raise ValueError(f"HILSERLConfig.{k} must be an int >= 0, got {v!r}")
-        for k in ("decision_every", "eval_every", "replay_capacity", "encode_batch", "threads"):
-            v = getattr(self, k)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise ValueError(f"HILSERLConfig.{k} must be an int >= 1, got {v!r}")
+        check_ints(self, 0, "demo_episodes", "episodes_critical", "initial_updates", "eval_episodes")
+        check_ints(self, 1, "decision_every", "eval_every", "replay_capacity", "encode_batch", "threads")
         if not 0.0 <= self.demo_fraction <= 1.0:
             raise ValueError(f"HILSERLConfig.demo_fraction must be in [0, 1], got {self.demo_fraction!r}")
         if not self.utd_ratio >= 0:

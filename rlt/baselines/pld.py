@@ -64,6 +64,7 @@ import torch
 from rlt.baselines.common import check_env_teleop, train_and_evaluate
 from rlt.baselines.sac import SACAgent, SACConfig
 from rlt.baselines.step_replay import StepReplayBuffer, sample_mixed
+from rlt.config import check_ints
 from rlt.envs.base import PROPRIO_DIM
 from rlt.envs.registry import make_env, make_teleop
 from rlt.envs.teleop import TeleopConfig
@@ -107,14 +108,8 @@ class PLDConfig:
     threads: int = 1  # torch threads
 
     def __post_init__(self):
-        for k in ("pretrain_episodes", "pretrain_updates", "episodes_critical", "eval_episodes"):
-            v = getattr(self, k)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 0:
-                raise ValueError(f"PLDConfig.{k} must be an int >= 0, got {v!r}")
-        for k in ("execute_steps", "decision_every", "eval_every", "replay_capacity", "threads"):
-            v = getattr(self, k)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise ValueError(f"PLDConfig.{k} must be an int >= 1, got {v!r}")
+        check_ints(self, 0, "pretrain_episodes", "pretrain_updates", "episodes_critical", "eval_episodes")
+        check_ints(self, 1, "execute_steps", "decision_every", "eval_every", "replay_capacity", "threads")
         for k in ("residual_scale", "pretrain_cql_alpha", "online_cql_alpha", "utd_ratio"):
             if not getattr(self, k) >= 0:
                 raise ValueError(f"PLDConfig.{k} must be >= 0, got {getattr(self, k)!r}")

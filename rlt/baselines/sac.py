@@ -48,6 +48,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from rlt.config import check_ints
+from rlt.rl.agent import check_finite, guarded_step
 from rlt.rl.networks import clip_straight_through, mlp
 
 
@@ -98,11 +100,8 @@ class SACConfig:
 
     def __post_init__(self):
         self.hidden_dims = tuple(int(h) for h in self.hidden_dims)
-        for k in ("state_dim", "action_dim", "num_critics", "batch_size", "critic_updates_per_actor_update",
-                  "cql_n_actions"):
-            v = getattr(self, k)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise ValueError(f"SACConfig.{k} must be an int >= 1, got {v!r}")
+        check_ints(self, 1, "state_dim", "action_dim", "num_critics", "batch_size",
+                   "critic_updates_per_actor_update", "cql_n_actions")
         if not self.hidden_dims or any(h < 1 for h in self.hidden_dims):
             raise ValueError(f"SACConfig.hidden_dims must be a non-empty tuple of ints >= 1, got {self.hidden_dims!r}")
         if self.input_layer_norm and self.state_dim < 2:
@@ -258,12 +257,6 @@ class EnsembleCritic(nn.Module):
 
 
 # --- the agent ----------------------------------------------------------------------------------
-
-
-def _check_finite(name: str, value: torch.Tensor, step: int):
-    if not torch.isfinite(value).all():
-        raise FloatingPointError(f"SACAgent: {name} is {value.detach().float().cpu().numpy()} at critic update "
-                                 f"{step}; stop and resume from the last good checkpoint")
 
 
 class SACAgent:
@@ -442,7 +435,7 @@ class SACAgent:
         grad_norm = self._step("actor", loss, self.actor, self.actor_opt)
         # temperature: raise alpha when the entropy -log pi is below target, lower it when above
         temp_loss = (self.log_alpha.exp() * (-logp.detach() - self.cfg.entropy_target)).mean()
-        _check_finite("temperature loss", temp_loss, self.num_critic_updates)
+        check_finite("SACAgent", "temperature loss", temp_loss, self.num_critic_updates)
         self.temp_opt.zero_grad(set_to_none=True)
         temp_loss.backward()
         self.temp_opt.step()
@@ -450,14 +443,7 @@ class SACAgent:
                 "actor/grad_norm": grad_norm.item(), "alpha": self.alpha}
 
     def _step(self, name: str, loss: torch.Tensor, net: nn.Module, opt) -> torch.Tensor:
-        """One optimizer step; a non-finite loss or grad norm stops before the weights change."""
-        _check_finite(f"{name} loss", loss, self.num_critic_updates)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        grad_norm = nn.utils.clip_grad_norm_(net.parameters(), self.cfg.grad_clip)
-        _check_finite(f"{name} grad norm", grad_norm, self.num_critic_updates)
-        opt.step()
-        return grad_norm
+        return guarded_step("SACAgent", name, loss, net, opt, self.cfg.grad_clip, self.num_critic_updates)
 
     @torch.no_grad()
     def _polyak(self):

@@ -55,10 +55,25 @@ def bc_distance(action: torch.Tensor, reference: torch.Tensor, reduction: str) -
     return sq.flatten(1).mean(-1)
 
 
-def _check_finite(name: str, value: torch.Tensor, step: int):
+def check_finite(agent: str, name: str, value: torch.Tensor, step: int):
+    """A NaN/inf loss or gradient stops training with a message naming it (the caller keeps the
+    last good checkpoint)."""
     if not torch.isfinite(value).all():
-        raise FloatingPointError(f"RLTAgent: {name} is {value.detach().float().cpu().numpy()} at critic "
+        raise FloatingPointError(f"{agent}: {name} is {value.detach().float().cpu().numpy()} at critic "
                                  f"update {step}; stop and resume from the last good checkpoint")
+
+
+def guarded_step(agent: str, name: str, loss: torch.Tensor, net: nn.Module, opt, grad_clip: float,
+                 step: int) -> torch.Tensor:
+    """One optimizer step with grad-norm clipping; a non-finite loss or grad norm stops before the
+    weights change. Returns the (pre-clip) grad norm. Shared by RLT and the SAC baselines."""
+    check_finite(agent, f"{name} loss", loss, step)
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    grad_norm = nn.utils.clip_grad_norm_(net.parameters(), grad_clip)
+    check_finite(agent, f"{name} grad norm", grad_norm, step)
+    opt.step()
+    return grad_norm
 
 
 class RLTAgent:
@@ -145,14 +160,7 @@ class RLTAgent:
                 "critic/grad_norm": grad_norm.item()}
 
     def _step(self, name: str, loss: torch.Tensor, net: nn.Module, opt) -> torch.Tensor:
-        """One optimizer step; a non-finite loss or grad norm stops before the weights change."""
-        _check_finite(f"{name} loss", loss, self.num_critic_updates)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        grad_norm = nn.utils.clip_grad_norm_(net.parameters(), self.cfg.grad_clip)
-        _check_finite(f"{name} grad norm", grad_norm, self.num_critic_updates)
-        opt.step()
-        return grad_norm
+        return guarded_step("RLTAgent", name, loss, net, opt, self.cfg.grad_clip, self.num_critic_updates)
 
     def _update_actor(self, b: dict[str, torch.Tensor]) -> dict[str, float]:
         cfg = self.cfg

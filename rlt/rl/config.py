@@ -18,6 +18,8 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+from rlt.config import check_ints
+
 BC_REDUCTIONS = ("step_mean", "sum", "mean")
 
 
@@ -68,12 +70,8 @@ class RLTConfig:
 
     def __post_init__(self):
         self.hidden_dims = tuple(int(h) for h in self.hidden_dims)
-        positive_ints = ("state_dim", "action_dim", "chunk", "stride", "batch_size",
-                         "critic_updates_per_actor_update", "utd_ratio", "replay_capacity")
-        for k in positive_ints:
-            v = getattr(self, k)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise ValueError(f"RLTConfig.{k} must be an int >= 1, got {v!r}")
+        check_ints(self, 1, "state_dim", "action_dim", "chunk", "stride", "batch_size",
+                   "critic_updates_per_actor_update", "utd_ratio", "replay_capacity")
         if self.stride > self.chunk:
             raise ValueError(f"RLTConfig.stride must be <= chunk ({self.chunk}), got {self.stride}")
         if not 0.0 < self.gamma <= 1.0:

@@ -22,6 +22,7 @@ contents in both modes and either mode can resume it.
 
 from __future__ import annotations
 
+import copy
 import multiprocessing as mp
 import queue
 import time
@@ -110,7 +111,8 @@ def _learner_main(cfg_dict: dict, agent_state: dict, buffer_state: dict, rng_sta
                 if msg[0] == "transitions":
                     buf.append_transitions(msg[1])
                 elif msg[0] == "state":
-                    outbox.put(("state", agent.state_dict(), rng.bit_generator.state))
+                    # a snapshot: optimizer states are live tensors, pickled later by the queue's thread
+                    outbox.put(("state", copy.deepcopy(agent.state_dict()), rng.bit_generator.state))
                 elif msg[0] == "stop":
                     outbox.put(("stopped", stats))
                     return
