@@ -46,6 +46,25 @@ def stage_graph(targets: list[str]) -> dict[str, set[str]]:
         return {s.addressing: {d.addressing for d in g.successors(s) if d in keep} for s in keep}
 
 
+def launch_priority(graph: dict[str, set[str]]) -> list[str]:
+    """Stages in the order to prefer among ready ones: longest chain of dependents first (the
+    critical path: a fine-tuning stage that eval_base, warmup and the RLT runs wait on goes before
+    a baseline that only evaluate waits on), then by name. With alphabetical order alone the
+    default pipeline ran the four Ethernet baselines before fine-tuning screw and zip tie."""
+    dependents: dict[str, set[str]] = {s: set() for s in graph}
+    for s, deps in graph.items():
+        for d in deps:
+            dependents[d].add(s)
+    height: dict[str, int] = {}
+
+    def h(s: str) -> int:  # stages on the longest chain from s to the end of the pipeline
+        if s not in height:
+            height[s] = 1 + max((h(d) for d in dependents[s]), default=0)
+        return height[s]
+
+    return sorted(graph, key=lambda s: (-h(s), s))
+
+
 def _log_name(stage: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]", "_", stage)
 
@@ -55,7 +74,7 @@ def run(targets: list[str], jobs: int, log_dir: Path, dry: bool = False) -> int:
     log_dir.mkdir(parents=True, exist_ok=True)
     done, failed, skipped = set(), {}, set()
     running: dict[str, tuple[subprocess.Popen, float, int]] = {}
-    order = sorted(graph)  # deterministic launch order among ready stages
+    order = launch_priority(graph)  # deterministic launch order among ready stages
     t0 = time.perf_counter()
 
     def launch(stage: str, attempt: int = 0):

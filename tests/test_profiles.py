@@ -46,3 +46,15 @@ def test_bad_baseline_params_name_the_section_and_key():
         BaselinesConfig(dsrl={"noise_scal": 1.0})
     with pytest.raises(ValueError, match="hil_serll"):
         BaselinesConfig(run=["hil_serll"])
+
+
+def test_repro_launches_the_critical_path_first():
+    from rlt.repro import launch_priority
+
+    graph = {"demos": set(), "finetune@a": {"demos"}, "finetune@b": {"demos"}, "baselines@x": {"finetune@a"},
+             "warmup@b": {"finetune@b"}, "online@b": {"warmup@b"}, "evaluate": {"baselines@x", "online@b"},
+             "report": {"evaluate"}}
+    order = launch_priority(graph)
+    assert order[0] == "demos" and order[-1] == "report"
+    assert order.index("finetune@b") < order.index("finetune@a")  # b's chain (warmup, online) is longer
+    assert order.index("warmup@b") < order.index("baselines@x")
