@@ -22,7 +22,7 @@ contents in both modes and either mode can resume it.
 
 from __future__ import annotations
 
-import copy
+import io
 import multiprocessing as mp
 import queue
 import time
@@ -77,6 +77,18 @@ class SyncLearner:
         pass
 
 
+def _to_bytes(obj) -> bytes:
+    """Tensors cross the process boundary as torch.save bytes: torch's multiprocessing reductions
+    would otherwise pass them through shared memory file descriptors, which run out under load."""
+    buf = io.BytesIO()
+    torch.save(obj, buf)
+    return buf.getvalue()
+
+
+def _from_bytes(b: bytes):
+    return torch.load(io.BytesIO(b), weights_only=False)
+
+
 def _learner_main(cfg_dict: dict, agent_state: dict, buffer_state: dict, rng_state: dict, learning: dict | None,
                   initial_updates: int, weights_every: int, threads: int, inbox, outbox) -> None:
     """The learner process: mirror the buffer from `inbox`, train within the UTD budget, publish weights."""
@@ -84,7 +96,8 @@ def _learner_main(cfg_dict: dict, agent_state: dict, buffer_state: dict, rng_sta
         torch.set_num_threads(threads)
         cfg = RLTConfig.from_dict(cfg_dict)
         agent = RLTAgent(cfg)
-        agent.load_state_dict(agent_state)
+        agent.load_state_dict(_from_bytes(agent_state))
+        buffer_state = _from_bytes(buffer_state)
         c = buffer_state["config"]
         buf = ChunkReplayBuffer(c["capacity"], c["state_dim"], c["action_dim"], c["chunk"], c["stride"], c["gamma"])
         buf.load_state_dict(buffer_state)
@@ -94,8 +107,7 @@ def _learner_main(cfg_dict: dict, agent_state: dict, buffer_state: dict, rng_sta
             learning = initial_burst(agent, buf, rng, cfg.batch_size, initial_updates)
 
         def publish(kind: str):
-            actor = {k: v.detach().clone() for k, v in agent.actor.state_dict().items()}  # no torn weights
-            outbox.put((kind, agent.num_critic_updates, actor))
+            outbox.put((kind, agent.num_critic_updates, _to_bytes(agent.actor.state_dict())))
 
         outbox.put(("started", learning))
         publish("weights")
@@ -111,8 +123,8 @@ def _learner_main(cfg_dict: dict, agent_state: dict, buffer_state: dict, rng_sta
                 if msg[0] == "transitions":
                     buf.append_transitions(msg[1])
                 elif msg[0] == "state":
-                    # a snapshot: optimizer states are live tensors, pickled later by the queue's thread
-                    outbox.put(("state", copy.deepcopy(agent.state_dict()), rng.bit_generator.state))
+                    # serialized now: a snapshot (optimizer states are live tensors)
+                    outbox.put(("state", _to_bytes(agent.state_dict()), rng.bit_generator.state))
                 elif msg[0] == "stop":
                     outbox.put(("stopped", stats))
                     return
@@ -150,7 +162,8 @@ class AsyncLearner:
         ctx = mp.get_context("spawn")
         self.inbox, self.outbox = ctx.Queue(), ctx.Queue()
         self.proc = ctx.Process(target=_learner_main, daemon=True, name="rlt-learner", args=(
-            self.cfg.to_dict(), self.agent.state_dict(), self.buf.state_dict(), self.rng.bit_generator.state,
+            self.cfg.to_dict(), _to_bytes(self.agent.state_dict()), _to_bytes(self.buf.state_dict()),
+            self.rng.bit_generator.state,
             learning, initial_updates, self.weights_every, self.threads, self.inbox, self.outbox))
         self.proc.start()
         self.sent = self.buf.num_added
@@ -187,7 +200,7 @@ class AsyncLearner:
 
     def _apply(self, msg) -> None:
         _, n, actor = msg
-        self.agent.actor.load_state_dict(actor)
+        self.agent.actor.load_state_dict(_from_bytes(actor))
         self.updates = n
         self.agent.num_critic_updates = n  # rows and logs report the learner's progress
 
@@ -233,6 +246,7 @@ class AsyncLearner:
         self.catch_up()
         self.inbox.put(("state",))
         _, state, rng_state = self._expect("state")
+        state = _from_bytes(state)
         state["act_gen"] = self.agent.act_gen.get_state()
         self.agent.load_state_dict(state)
         self.rng.bit_generator.state = rng_state
