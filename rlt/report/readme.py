@@ -28,16 +28,19 @@ DIFFERENCES = """\
 - **A small VLA trained here, not pi0.6.** A 1.6M-parameter transformer VLA (rlt/vla) with
   pi0.6's interface (3 cameras + language + proprio in, H=50 x 14 flow-matching action chunks
   out, final-layer embeddings exposed), pretrained on 4 x 50 teleop demos on 2 CPU cores. It is a
-  far weaker base policy than pi0.6: it succeeds on 30% (Ethernet) to 0% (screw) of
+  far weaker base policy than pi0.6: it succeeds on 38% (Ethernet) to 2% (screw) of
   critical-phase episodes, where the paper's base policy succeeds often on every task.
 - **Scale.** 20 critical-phase training episodes per run (+5 full-task episodes for screw and
-  zip tie), 10 final evaluation episodes per seed (paper: 50 evaluation episodes), 3 seeds.
+  zip tie), 10 final evaluation episodes per seed (paper: 50 evaluation episodes), one seed per
+  run in the default pipeline (profiles/three_seeds.yaml runs three; the "seeds" column says how
+  many each row has).
   Minutes of data are minutes of simulated robot time in the critical phase, warmup included.
 - **No ImageNet.** The ResNet-10 of HIL-SERL and of the "w/o RL token" / "w/o chunk" ablations
   is pretrained in this project on a task-agnostic self-supervised objective over scene renders
   (the pretrain_resnet stage), not on ImageNet.
-- **Synchronous learner.** Rollouts and learner updates alternate in one process (the paper runs
-  them asynchronously); the UTD ratio and all counts are the same.
+- **Synchronous learner in the results.** Rollouts and learner updates alternate in one process
+  (deterministic); the paper runs them asynchronously, which `train_online.learner: async` does
+  with a second process (same UTD budget; not used for these results).
 - **Interventions** come from a rule (no progress for 6 chunks, or clear regress -> the operator
   drives 3 chunks, 120 steps per episode at most; rlt/rl/interventions.py), not a human's judgement.
 """

@@ -27,8 +27,6 @@ import multiprocessing as mp
 import queue
 import time
 import traceback
-from typing import Callable
-
 import numpy as np
 import torch
 
@@ -146,12 +144,11 @@ class AsyncLearner:
     """A learner process fed by the rollout process (see the module docstring)."""
 
     def __init__(self, agent: RLTAgent, buf: ChunkReplayBuffer, rng: np.random.Generator, cfg: RLTConfig,
-                 max_lag: int = 250, weights_every: int = 25, threads: int = 1,
-                 log: Callable[[str], None] = print):
+                 max_lag: int = 250, weights_every: int = 25, threads: int = 1):
         if max_lag < 0 or weights_every < 1:
             raise ValueError(f"max_lag must be >= 0 and weights_every >= 1, got {max_lag}, {weights_every}")
         self.agent, self.buf, self.rng, self.cfg = agent, buf, rng, cfg
-        self.max_lag, self.weights_every, self.threads, self.log = max_lag, weights_every, threads, log
+        self.max_lag, self.weights_every, self.threads = max_lag, weights_every, threads
         self.learning: dict | None = None
         self.proc = None
         self.updates = agent.num_critic_updates  # the learner's count, as last reported

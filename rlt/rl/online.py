@@ -444,7 +444,7 @@ def train_online(cfg: TrainOnlineConfig, task: str, seed: int, vla: VLA, rl_toke
     # UTD: `utd_ratio` critic updates per stored transition since learning started, caught up
     # after every chunk (sync) or by the learner process (async). A NaN raises FloatingPointError
     # and stops the run with the last checkpoint intact.
-    learner = (AsyncLearner(agent, buf, rng, rcfg, max_lag=cfg.async_max_lag, threads=cfg.threads, log=log)
+    learner = (AsyncLearner(agent, buf, rng, rcfg, max_lag=cfg.async_max_lag, threads=cfg.threads)
                if cfg.learner == "async" else SyncLearner(agent, buf, rng, rcfg))
     ro.after_chunk = learner.after_chunk
 

@@ -367,9 +367,9 @@ class VLA(nn.Module):
 
         `z` reuses an already computed embedding (joint fine-tuning); `noise`/`t` fix the random
         draws (e.g. for a low-variance evaluation of the loss). `flow_samples` K > 1 draws K
-        (noise, t) pairs per frame from one backbone pass: the expert is a small fraction of the
-        cost, so K lowers the variance of the expert's gradient almost for free (`noise`/`t`
-        then have K*B rows, frame-major repeated).
+        (noise, t) pairs per frame from one backbone pass: the expert is the small part of the
+        cost, so K lowers the variance of the expert's gradient cheaply (K=4: +22 % per training
+        step at the default sizes on one CPU thread); `noise`/`t` then have K*B rows, frame-major.
         """
         if z is None:
             z = self.embed(batch)
