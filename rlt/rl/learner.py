@@ -95,10 +95,7 @@ def _learner_main(cfg_dict: dict, agent_state: dict, buffer_state: dict, rng_sta
         cfg = RLTConfig.from_dict(cfg_dict)
         agent = RLTAgent(cfg)
         agent.load_state_dict(_from_bytes(agent_state))
-        buffer_state = _from_bytes(buffer_state)
-        c = buffer_state["config"]
-        buf = ChunkReplayBuffer(c["capacity"], c["state_dim"], c["action_dim"], c["chunk"], c["stride"], c["gamma"])
-        buf.load_state_dict(buffer_state)
+        buf = ChunkReplayBuffer.from_state_dict(_from_bytes(buffer_state))
         rng = np.random.default_rng()
         rng.bit_generator.state = rng_state
         if learning is None:
@@ -127,11 +124,11 @@ def _learner_main(cfg_dict: dict, agent_state: dict, buffer_state: dict, rng_sta
                     outbox.put(("stopped", stats))
                     return
                 continue
-            w, c = time.perf_counter(), time.thread_time()
+            wall0, cpu0 = time.perf_counter(), time.thread_time()
             agent.update(buf.sample(cfg.batch_size, rng))
             stats["updates"] += 1
-            stats["update_seconds"] += time.perf_counter() - w
-            stats["update_cpu_seconds"] += time.thread_time() - c
+            stats["update_seconds"] += time.perf_counter() - wall0
+            stats["update_cpu_seconds"] += time.thread_time() - cpu0
             caught_up = owed_updates(cfg, learning, buf.num_added, agent.num_critic_updates) == 0
             if caught_up or agent.num_critic_updates - last_published >= weights_every:
                 publish("weights")

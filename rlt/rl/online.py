@@ -331,13 +331,6 @@ def collect_warmup(task: str, vla: VLA, rl_token: RLToken, cfg: WarmupConfig, rl
             "vla_hash": getattr(vla, "checkpoint_hash", None), "rl_token_hash": getattr(rl_token, "checkpoint_hash", None)}
 
 
-def buffer_from_state(state: dict) -> ChunkReplayBuffer:
-    c = state["config"]
-    buf = ChunkReplayBuffer(c["capacity"], c["state_dim"], c["action_dim"], c["chunk"], c["stride"], c["gamma"])
-    buf.load_state_dict(state)
-    return buf
-
-
 # --- checkpoints ------------------------------------------------------------------------------
 
 
@@ -405,7 +398,7 @@ def train_online(cfg: TrainOnlineConfig, task: str, seed: int, vla: VLA, rl_toke
     s = {"episode": 0, "warmup_episode": 0, "learning": None, "robot_steps": 0, "data_steps": 0,
          "wall": 0.0, "rows": [], "eval_rows": [], "done": False}
     if warmup is not None:
-        buf.extend(buffer_from_state(warmup["buffer"]))
+        buf.extend(ChunkReplayBuffer.from_state_dict(warmup["buffer"]))
         s["robot_steps"], s["data_steps"] = int(warmup["robot_steps"]), buf.num_steps
 
     def save():

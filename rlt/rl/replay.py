@@ -241,6 +241,14 @@ class ChunkReplayBuffer:
             "next_start": self._next_start,
         }
 
+    @classmethod
+    def from_state_dict(cls, state: dict) -> "ChunkReplayBuffer":
+        """A buffer with the saved geometry and contents (e.g. the warmup stage's)."""
+        c = state["config"]
+        buf = cls(c["capacity"], c["state_dim"], c["action_dim"], c["chunk"], c["stride"], c["gamma"])
+        buf.load_state_dict(state)
+        return buf
+
     def load_state_dict(self, state: dict):
         mine = {"capacity": self.capacity, "state_dim": self.state_dim, "action_dim": self.action_dim,
                 "chunk": self.chunk, "stride": self.stride, "gamma": self.gamma}
