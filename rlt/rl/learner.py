@@ -216,16 +216,17 @@ class AsyncLearner:
             if msg[0] == "weights":
                 self._apply(msg)
         t0 = time.perf_counter()
-        while self._lag() > self.max_lag:
-            msg = self._get(block=True)
-            if msg[0] == "weights":
-                self._apply(msg)
+        self._wait(self.max_lag)
         self.waited += time.perf_counter() - t0
 
     def catch_up(self) -> None:
         """Wait until every budgeted update is done (before evaluations and checkpoints)."""
         self._ship()
-        while self._lag() > 0:
+        self._wait(0)
+
+    def _wait(self, max_lag: int) -> None:
+        """Take weight messages until the learner is at most `max_lag` updates behind."""
+        while self._lag() > max_lag:
             msg = self._get(block=True)
             if msg[0] == "weights":
                 self._apply(msg)
