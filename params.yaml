@@ -75,6 +75,10 @@ train_online:  # rlt.rl.online.TrainOnlineConfig (DVC matrix: task x seed); size
     # ~0.3 per dim from the reference and failed), beta 1.0 0/10 after 10 episodes, beta 5.0 7/10
     # (base 4/10 on the same seeds). One seed: a first measurement, not a tuned value.
     beta: 5.0
+    # CPU bf16 autocast in the actor-critic: the learner runs ~1.46x faster (benchmarks/online_speed.py
+    # --bf16). Learning checked on ethernet, seeds 0 and 1, final eval on 10 seeds (same VLA): fp32 0.7 / 0.5,
+    # bf16 0.5 / 0.8 success. Only the RLT family (train_online, ablations) uses it; baselines stay fp32.
+    bf16_autocast: true
   # task -> rlt overrides. The paper uses 3x512 networks for screw ({screw: {hidden_dims: [512, 512, 512]}});
   # that is ~4x the learner cost per update, i.e. a ~30 min screw run here, so it is left off by default.
   task_rlt: {}
