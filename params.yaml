@@ -31,7 +31,7 @@ finetune_vla:  # rlt.vla.recipes.FinetuneConfig (per task; Alg. 1 lines 1-3)
   train:
     # paper: 2000-10000 on real robot data; sized for 2 CPU cores here. 1500 steps with 4 flow
     # samples per frame vs 600 x 1 (same base VLA, 40 critical eval episodes): charger 0.02 -> 0.20,
-    # ethernet 0.30 -> 0.33; ~8 min per task on a free core instead of ~3.
+    # ethernet 0.30 -> 0.33. Fresh clone: 669-677 s per task with two fine-tunes side by side.
     steps: 1500
     flow_samples: 4  # (noise, t) draws per frame per backbone pass (the expert is ~1/5 of the cost)
     batch_size: 32
