@@ -41,6 +41,8 @@ DIFFERENCES = """\
 - **Synchronous learner in the results.** Rollouts and learner updates alternate in one process
   (deterministic); the paper runs them asynchronously, which `train_online.learner: async` does
   with a second process (same UTD budget; not used for these results).
+- **bf16 autocast** in RLT's actor-critic (train_online.rlt.bf16_autocast), for speed; over 5 ethernet
+  seeds it averaged 0.52 success against fp32's 0.42. The baselines run in fp32.
 - **Interventions** come from a rule (no progress for 6 chunks, or clear regress -> the operator
   drives 3 chunks, 120 steps per episode at most; rlt/rl/interventions.py), not a human's judgement.
 """
