@@ -328,6 +328,23 @@ def test_actor_every_second_critic_update_and_targets_move_slowly():
     assert RLTConfig().updates_per_chunk_step == 25  # the paper's G at C=10, stride 2, UTD 5
 
 
+def test_td_target_stays_in_the_sparse_return_range():
+    # A target critic that predicts far outside [0, 1] (what a runaway critic does) cannot pull
+    # the online critic's regression targets with it; -inf/inf gives the plain target back.
+    batch = filled_buffer(tiny_cfg()).sample(64, np.random.default_rng(0))
+    targets = {}
+    for lo, hi in ((0.0, 1.0), (float("-inf"), float("inf"))):
+        agent = RLTAgent(tiny_cfg(target_min=lo, target_max=hi))
+        with torch.no_grad():
+            agent.critic_target.q1.net[-1].bias.fill_(50.0)
+            agent.critic_target.q2.net[-1].bias.fill_(50.0)
+        targets[hi] = agent.update(batch)["critic/target"]
+    assert 0.0 <= targets[1.0] <= 1.0
+    assert targets[float("inf")] > 10.0
+    with pytest.raises(ValueError, match="target_min"):
+        RLTConfig(target_min=1.0, target_max=0.0)
+
+
 def test_nan_loss_raises_floating_point_error():
     cfg = tiny_cfg()
     agent = RLTAgent(cfg)

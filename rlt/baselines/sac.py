@@ -79,6 +79,11 @@ class SACConfig:
     #   sparse 0/1 reward: it would take ~10^4 updates to shrink, more than a run does)
     target_entropy: float | None = None  # None = -action_dim / 2 (RLPD, SERL)
     backup_entropy: bool = False  # add -alpha log pi(a'|s') to the target (RLPD: True; SERL: False)
+    # Bounds on the TD target, as RLTConfig's: the sparse return lies in [0, 1], so every method
+    # here gets the same guard against a runaway critic (widen them with backup_entropy: the
+    # entropy bonus is not in that range); -inf/inf = unbounded.
+    target_min: float = 0.0
+    target_max: float = 1.0
 
     # --- optimisation -------------------------------------------------------------------------
     actor_lr: float = 3e-4
@@ -120,6 +125,8 @@ class SACConfig:
         for k in ("residual_scale", "cql_alpha"):
             if not getattr(self, k) >= 0:
                 raise ValueError(f"SACConfig.{k} must be >= 0, got {getattr(self, k)!r}")
+        if not self.target_min < self.target_max:
+            raise ValueError(f"SACConfig.target_min must be < target_max, got {self.target_min!r} >= {self.target_max!r}")
         if not self.log_std_min < self.log_std_max:
             raise ValueError(f"SACConfig.log_std_min must be < log_std_max, got {self.log_std_min!r} >= "
                              f"{self.log_std_max!r}")
@@ -381,7 +388,7 @@ class SACAgent:
             q_next = self._min_target(self.critic_target(s_next, self._executed(u_next, next_base)))
             if cfg.backup_entropy:
                 q_next = q_next - self.alpha * logp_next
-            target = b["reward"] + cfg.gamma * (1.0 - b["terminal"]) * q_next
+            target = (b["reward"] + cfg.gamma * (1.0 - b["terminal"]) * q_next).clamp(cfg.target_min, cfg.target_max)
         q = self.critic(s, b["action"])  # (n, B)
         td = (q - target).pow(2).mean(dim=1).sum()
         info = {"critic/td_loss": td.item(), "critic/q": q.mean().item(), "critic/target": target.mean().item()}

@@ -4,6 +4,7 @@ One `update(batch)` = one critic update; every `critic_updates_per_actor_update`
 does one actor update; the target critics move by Polyak averaging after every critic update.
 
     critic:  Q_hat = R + gamma^n (1 - terminal) min_i Q'_i(x', a'),  a' ~ pi(x', ref')
+             (clamped to [target_min, target_max], the range of the sparse return)
              L_Q = sum_i mean (Q_i(x, a) - Q_hat)^2
     actor:   a ~ pi(x, dropout(ref)),  L_pi = mean[-Q_1(x, a) + beta * ||a - ref||^2]
 
@@ -150,7 +151,7 @@ class RLTAgent:
                                        noise_std=cfg.target_noise_std, noise_clip=cfg.target_noise_clip)
             tq1, tq2 = self.critic_target(b["next_x"], next_a)
         bootstrap = b["discount"] * (1.0 - b["terminal"])  # gamma^n, 0 after termination
-        target = b["reward"] + bootstrap * torch.min(tq1, tq2).float()
+        target = (b["reward"] + bootstrap * torch.min(tq1, tq2).float()).clamp(cfg.target_min, cfg.target_max)
         with self._autocast():
             q1, q2 = self.critic(b["x"], b["action"])
         q1, q2 = q1.float(), q2.float()

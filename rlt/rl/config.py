@@ -52,6 +52,12 @@ class RLTConfig:
     target_noise_std: float = 0.05  # a' = pi(x', ref') + this noise (TD3 target smoothing;
     #   equal to actor_std it means "a' is a sample of the actor", as in Eq. 3); 0 = mean
     target_noise_clip: float = 0.1  # |noise| clipped here (TD3's c); 0 = no clipping
+    # Bounds on the TD target Q_hat. The reward is sparse (+1 on success, which ends the
+    # episode), so every return lies in [0, 1]. Unbounded, the critic ran away in 5 of 12
+    # default runs (Q ~ 5-770 on replay data) and the actor chased it out of the data; -inf/inf
+    # restore the unbounded target.
+    target_min: float = 0.0
+    target_max: float = 1.0
 
     # --- optimisation -------------------------------------------------------------------------
     actor_lr: float = 3e-4
@@ -94,6 +100,8 @@ class RLTConfig:
         for k in ("actor_lr", "critic_lr", "grad_clip"):
             if not getattr(self, k) > 0:
                 raise ValueError(f"RLTConfig.{k} must be > 0, got {getattr(self, k)!r}")
+        if not self.target_min < self.target_max:
+            raise ValueError(f"RLTConfig.target_min must be < target_max, got {self.target_min!r} >= {self.target_max!r}")
         if not 0.0 < self.tau <= 1.0:
             raise ValueError(f"RLTConfig.tau must be in (0, 1], got {self.tau!r}")
 
