@@ -110,6 +110,22 @@ def test_sac_nan_is_named_and_state_dict_round_trips():
         SACAgent(dataclasses.replace(cfg, gamma=0.5)).load_state_dict(a.state_dict())
 
 
+def test_sac_td_target_stays_in_the_sparse_return_range():
+    # The same guard as RLT's: a target ensemble predicting 50 cannot lift the targets above 1.
+    S, A, buf = _offline_data(64)
+    batch = buf.sample(32, np.random.default_rng(0))
+    batch = dict(batch, terminal=torch.zeros_like(batch["terminal"]), reward=torch.zeros_like(batch["reward"]))
+    targets = {}
+    for hi in (1.0, float("inf")):
+        agent = SACAgent(SACConfig(state_dim=4, action_dim=2, hidden_dims=(8, 8), batch_size=32, target_max=hi))
+        with torch.no_grad():
+            agent.critic_target.b_out.fill_(50.0)
+        targets[hi] = agent.update(batch, cql_alpha=0.0)["critic/target"]
+    assert 0.0 <= targets[1.0] <= 1.0 and targets[float("inf")] > 10.0
+    with pytest.raises(ValueError, match="target_min"):
+        SACConfig(target_min=1.0, target_max=1.0)
+
+
 def test_configs_validate_fields_and_keys():
     with pytest.raises(ValueError, match="num_min_critics"):
         SACConfig(num_critics=2, num_min_critics=3)

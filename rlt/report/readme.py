@@ -43,6 +43,10 @@ DIFFERENCES = """\
   with a second process (same UTD budget; not used for these results).
 - **bf16 autocast** in RLT's actor-critic (train_online.rlt.bf16_autocast), for speed; over 5 ethernet
   seeds it averaged 0.52 success against fp32's 0.42. The baselines run in fp32.
+- **Bounded TD targets** (not in the paper): every critic here (RLT, its ablations, DSRL and the
+  SAC baselines) clamps its TD target to [0, 1], the range of the sparse return
+  (RLTConfig.target_min/target_max). Unbounded, the RLT critic ran away in 5 of 12 runs (mean Q
+  of 4.7-560 on replay data; benchmarks/critic_health.py) and the actor left the reference.
 - **Interventions** come from a rule (no progress for 6 chunks, or clear regress -> the operator
   drives 3 chunks, 120 steps per episode at most; rlt/rl/interventions.py), not a human's judgement.
 """
