@@ -77,7 +77,8 @@ train_online:  # rlt.rl.online.TrainOnlineConfig (DVC matrix: task x seed); size
     beta: 5.0
     # CPU bf16 autocast in the actor-critic: the learner runs ~1.46x faster (benchmarks/online_speed.py
     # --bf16). Learning checked on ethernet, seeds 0 and 1, final eval on 10 seeds (same VLA): fp32 0.7 / 0.5,
-    # bf16 0.5 / 0.8 success; over seeds 0-4, fp32 mean 0.42 and bf16 0.52, one collapsed seed each (README).
+    # bf16 0.5 / 0.8 success; over seeds 0-4, fp32 mean 0.42 and bf16 0.52, one collapsed seed each: all
+    # before the TD-target bound (rlt.target_min/max); both collapses were runaway critics (README).
     # Only the RLT family (train_online, ablations) uses it; baselines stay fp32.
     bf16_autocast: true
   # task -> rlt overrides. The paper uses 3x512 networks for screw ({screw: {hidden_dims: [512, 512, 512]}});

@@ -41,8 +41,9 @@ DIFFERENCES = """\
 - **Synchronous learner in the results.** Rollouts and learner updates alternate in one process
   (deterministic); the paper runs them asynchronously, which `train_online.learner: async` does
   with a second process (same UTD budget; not used for these results).
-- **bf16 autocast** in RLT's actor-critic (train_online.rlt.bf16_autocast), for speed; over 5 ethernet
-  seeds (before the TD-target bound below) it averaged 0.52 success against fp32's 0.42. The baselines run in fp32.
+- **bf16 autocast** in RLT's actor-critic (train_online.rlt.bf16_autocast), for speed; over 5
+  ethernet seeds (before the TD-target bound below) it averaged 0.52 success against fp32's
+  0.42. The baselines run in fp32.
 - **Bounded TD targets** (not in the paper): every critic here (RLT, its ablations, DSRL and the
   SAC baselines) clamps its TD target to [0, 1], the range of the sparse return
   (RLTConfig.target_min/target_max). Unbounded, the RLT critic ran away in 5 of 12 runs (mean Q
