@@ -1,16 +1,18 @@
 """Speed of online RLT (rlt/rl/online.py) on this machine, in one run:
 
 - simulated robot seconds per wall second during online RL, for the synchronous loop (rollout
-  with the frozen VLA + RL token + rendering, then the learner's UTD catch-up after every chunk)
-  and for the async learner process (rlt/rl/learner.py: the two use the two cores),
+  with the frozen VLA + RL token + rendering, then the learner's UTD catch-up after every chunk),
+  the async learner process (rlt/rl/learner.py: the two use the two cores) and the split learner
+  (critic updates in one process, actor updates in another beside the rollout),
 - learner critic updates per second (time inside agent.update only),
 - the learner's achieved GFLOP/s (torch FlopCounterMode per update x updates/s) as a fraction of
-  the plain one-thread fp32 matmul peak measured in the same run (benchmarks/learner_speed.py).
+  the plain one-thread matmul peak measured in the same run (benchmarks/learner_speed.py), for
+  fp32 and, with --bf16, for bf16 (the dtype the autocast matmuls actually run in).
 
 Uses data/vla/<task>.pt and its RL token if they exist, else default-size untrained ones (same
 compute; the untrained VLA holds the plug and hovers, so episodes run to the time limit).
 
-    python benchmarks/online_speed.py [--task ethernet] [--episodes 3] [--utd 5] [--learner sync,async] [--bf16]
+    python benchmarks/online_speed.py [--task ethernet] [--episodes 3] [--utd 5] [--learner sync,async,async_split] [--bf16]
 """
 
 from __future__ import annotations
@@ -55,7 +57,7 @@ def main():
     p.add_argument("--batch-size", type=int, default=256)
     p.add_argument("--warmup-steps", type=int, default=300)
     p.add_argument("--time-limit", type=float, default=12.0, help="critical-phase time limit (s)")
-    p.add_argument("--learner", default="sync,async", help="comma-separated learner modes, each timed in turn")
+    p.add_argument("--learner", default="sync,async,async_split", help="comma-separated learner modes, each timed in turn")
     p.add_argument("--bf16", action="store_true", help="CPU bf16 autocast in the actor-critic")
     args = p.parse_args()
     torch.set_num_threads(1)
@@ -92,11 +94,13 @@ def main():
 
     agent_mod.RLTAgent.update = timed_update
     peak = matmul_peak_gflops(torch.float32, 2.0)
+    peak_bf16 = matmul_peak_gflops(torch.bfloat16, 2.0) if args.bf16 else None
     print(f"torch {torch.__version__}, 1 thread per process, {kind} VLA ({vla.config.image_size}px, "
           f"d={vla.config.d_model}, {vla.config.n_layers} layers, {vla.config.num_flow_steps} flow steps), "
           f"RL token {tok.config.token_dim}, actor/critic {'x'.join(map(str, cfg.rlt.hidden_dims))}, "
           f"batch {args.batch_size}, UTD {args.utd}{', bf16 autocast' if args.bf16 else ''}; "
-          f"plain fp32 matmul peak {peak['cpu']:.1f} GFLOP/s (one thread, this run)")
+          f"plain fp32 matmul peak {peak['cpu']:.1f} GFLOP/s"
+          + (f", bf16 {peak_bf16['cpu']:.1f}" if peak_bf16 else "") + " (one thread, this run)")
     need = args.utd * 50 / cfg.rlt.stride
     for mode in args.learner.split(","):
         timing.update(n=0, s=0.0, cpu=0.0, on=False)
@@ -108,8 +112,8 @@ def main():
         train = [r for r in res["rows"] if r["phase"] == "train"]
         robot = sum(r["seconds"] for r in train)
         wall = sum(r["wall_seconds"] for r in train)
-        if mode == "async":  # timed inside the learner process
-            st = res["learner"]
+        if mode != "sync":  # timed inside the learner process (async_split: the critic's)
+            st = res["learner"]["critic"] if mode == "async_split" else res["learner"]
             timing.update(n=st["updates"], s=st["update_seconds"], cpu=st["update_cpu_seconds"])
         ups, ups_cpu = timing["n"] / timing["s"], timing["n"] / timing["cpu"]
         gflops = (timing["flops"] or 0) * ups_cpu / 1e9
@@ -117,11 +121,16 @@ def main():
               f"{robot / wall:.2f} robot s per wall s")
         print(f"  learner: {timing['n']} updates in {timing['s']:.1f} s = {ups:.1f} updates/s wall "
               f"[{ups_cpu:.1f}/s per CPU second]"
-              + (f"; rollout waited {res['learner']['waited_seconds']:.1f} s for it" if mode == "async" else
+              + (f"; rollout waited {res['learner']['waited_seconds']:.1f} s for it" if mode != "sync" else
                  f"; {wall - timing['s']:.1f} s rollout (env + render + VLA + RL token)"))
-        if timing["flops"]:  # counted in-process (the sync pass, or the initial burst's updates)
+        if mode == "async_split":
+            a = res["learner"]["actor"]
+            print(f"  (critic updates only; the actor process ran {a['updates']} actor updates in "
+                  f"{a['update_seconds']:.1f} s beside the rollout)")
+        elif timing["flops"]:  # counted in-process (the sync pass, or the initial burst's updates)
             print(f"  learner {timing['flops'] / 1e6:.0f} MFLOP/update, {gflops:.1f} GFLOP/s = "
-                  f"{gflops / peak['cpu']:.0%} of the plain fp32 matmul peak")
+                  f"{gflops / peak['cpu']:.0%} of the plain fp32 matmul peak"
+                  + (f", {gflops / peak_bf16['cpu']:.0%} of the bf16 one" if peak_bf16 else ""))
         print(f"  at UTD {args.utd} the learner needs {need:.0f} updates per robot second: the learner alone "
               f"caps online RL at {ups / need:.2f} robot s per wall s")
 

@@ -316,25 +316,29 @@ def test_divergence_stops_and_keeps_the_last_good_checkpoint(tiny, tmp_path, mon
 # --- the asynchronous learner (rlt/rl/learner.py) ------------------------------------------
 
 
-def test_async_learner_keeps_the_budget_checkpoints_and_resumes(tiny, reference_run, tmp_path):
-    """learner: async trains in a second process; the rollout waits for it before evaluations and
-    checkpoints, so every checkpoint holds exactly the budgeted updates (utd x transitions since
-    learning started) and resumes like a synchronous one. Which weights act when depends on timing,
-    so the rows are not compared with the synchronous run's."""
-    cfg = tiny_run_config(learner="async", async_max_lag=50)
+@pytest.mark.parametrize("mode", ["async", "async_split"])
+def test_async_learner_keeps_the_budget_checkpoints_and_resumes(tiny, reference_run, tmp_path, mode):
+    """learner: async trains in a second process (async_split: critic and actor updates in two);
+    the rollout waits for it before evaluations and checkpoints, so every checkpoint holds exactly
+    the budgeted updates (utd x transitions since learning started, half as many actor updates)
+    and resumes like a synchronous one. Which weights act when depends on timing, so the rows are
+    not compared with the synchronous run's."""
+    cfg = tiny_run_config(learner=mode, async_max_lag=50)
     path = tmp_path / "checkpoint.pt"
     with pytest.raises(RunInterrupted):
         run(tiny, path, cfg=cfg, stop_after_episodes=3)
     ck = load_checkpoint(path)
     assert ck["state"]["episode"] == 2
     L = ck["state"]["learning"]
-    assert L["updates"] == 200  # the initial burst ran in the learner process
+    assert L["updates"] == 200  # the initial burst
     budget = lambda ck: L["updates"] + cfg.rlt.utd_ratio * (ck["buffer"]["num_added"] - L["added"])
     assert ck["agent"]["num_critic_updates"] == budget(ck)
+    assert ck["agent"]["num_actor_updates"] == budget(ck) // 2
     res, logs = run(tiny, path, cfg=cfg)
     assert any("resuming" in m and "episode 2" in m for m in logs)
     ck = load_checkpoint(path)
     assert ck["state"]["done"] and ck["agent"]["num_critic_updates"] == budget(ck)
+    assert ck["agent"]["num_actor_updates"] == budget(ck) // 2
     assert res["summary"]["params_hash"] != reference_run[0]["summary"]["params_hash"]
     assert len([r for r in res["rows"] if r["phase"] == "train"]) == 4
     ev = pd.DataFrame(res["eval_rows"])
@@ -342,21 +346,23 @@ def test_async_learner_keeps_the_budget_checkpoints_and_resumes(tiny, reference_
     assert (ev.groupby("train_episode")["critic_updates"].first().diff().dropna() > 0).all()
 
 
-def test_async_learner_error_reaches_the_rollout():
+@pytest.mark.parametrize("mode", ["async", "async_split"])
+def test_async_learner_error_reaches_the_rollout(mode):
     from rlt.rl.agent import RLTAgent
     from rlt.rl.config import RLTConfig
-    from rlt.rl.learner import AsyncLearner
+    from rlt.rl.learner import AsyncLearner, SplitLearner
 
     cfg = RLTConfig.from_dict({**TINY_RLT, "state_dim": 44})
     buf = ChunkReplayBuffer(100, 44, 14, cfg.chunk, cfg.stride, cfg.gamma)
     for t in range(30):
         buf.add(np.zeros(44), np.zeros(14), np.zeros(14), 0.0)
     buf.end_episode(np.zeros(44), terminated=True)
-    learner = AsyncLearner(RLTAgent(cfg), buf, np.random.default_rng(0), cfg, max_lag=0)
+    cls = AsyncLearner if mode == "async" else SplitLearner
+    learner = cls(RLTAgent(cfg), buf, np.random.default_rng(0), cfg, max_lag=0)
     learner.start(None, initial_updates=3)
     rows = buf.recent_transitions(1)
     rows["reward"][:] = np.nan  # a diverged target: the learner's NaN check fires
     buf.append_transitions(rows)
     with pytest.raises(FloatingPointError, match="learner process.*critic loss"):
         learner.after_chunk()
-    assert learner.proc is None
+    assert not (learner.proc if mode == "async" else learner.procs)

@@ -77,6 +77,14 @@ def guarded_step(agent: str, name: str, loss: torch.Tensor, net: nn.Module, opt,
     return grad_norm
 
 
+def fused_adam(params, lr: float) -> torch.optim.Adam:
+    """Adam with its fused multi-tensor kernel (CPU and CUDA): the learner is overhead-bound
+    once bf16 autocast halves the matmul time, and the per-tensor Python loop of the default
+    Adam was ~15 % of an update (benchmarks/learner_speed.py --bf16). Same update rule; the
+    kernel's rounding differs from the loop's in the last bits."""
+    return torch.optim.Adam(params, lr=lr, fused=True)
+
+
 class RLTAgent:
     def __init__(self, cfg: RLTConfig):
         self.cfg = cfg
@@ -90,8 +98,8 @@ class RLTAgent:
         self.critic_target = TwinCritic(cfg.state_dim, cfg.action_dim, cfg.chunk, cfg.hidden_dims, **net_kw)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr)
+        self.actor_opt = fused_adam(self.actor.parameters(), cfg.actor_lr)
+        self.critic_opt = fused_adam(self.critic.parameters(), cfg.critic_lr)
         # Separate streams: rollout sampling must not shift the learner's noise (async loops).
         self.update_gen = torch.Generator().manual_seed(cfg.seed + 1)
         self.act_gen = torch.Generator().manual_seed(cfg.seed + 2)
@@ -132,17 +140,31 @@ class RLTAgent:
         return max(0, self.cfg.utd_ratio * transitions_since_learning_start - self.num_critic_updates)
 
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
-        """One critic update, an actor update every `critic_updates_per_actor_update` calls,
-        then the Polyak step of the target critics. Returns scalar diagnostics."""
-        info = self._update_critic(batch)
-        self.num_critic_updates += 1
-        if self.num_critic_updates % self.cfg.critic_updates_per_actor_update == 0:
-            info.update(self._update_actor(batch))
-            self.num_actor_updates += 1
-        self._polyak()
+        """One critic update with its Polyak step, then an actor update every
+        `critic_updates_per_actor_update` calls, on the same batch. Returns scalar diagnostics."""
+        info = self.update_critic(batch)
+        if self.actor_update_due():
+            info.update(self.update_actor(batch))
         info["num_critic_updates"] = self.num_critic_updates
         info["num_actor_updates"] = self.num_actor_updates
         return info
+
+    def update_critic(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
+        """One critic update, then the Polyak step of the target critics (the split learner
+        runs these in one process and `update_actor` in another)."""
+        info = self._update_critic(batch)
+        self.num_critic_updates += 1
+        self._polyak()
+        return info
+
+    def update_actor(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
+        info = self._update_actor(batch)
+        self.num_actor_updates += 1
+        return info
+
+    def actor_update_due(self) -> bool:
+        """Whether the critic updates so far owe the actor another update (2:1 by default)."""
+        return self.num_actor_updates < self.num_critic_updates // self.cfg.critic_updates_per_actor_update
 
     def _update_critic(self, b: dict[str, torch.Tensor]) -> dict[str, float]:
         cfg = self.cfg
@@ -177,9 +199,8 @@ class RLTAgent:
 
     @torch.no_grad()
     def _polyak(self):
-        tau = self.cfg.tau
-        for p, tp in zip(self.critic.parameters(), self.critic_target.parameters()):
-            tp.lerp_(p, tau)
+        # One multi-tensor lerp instead of a Python loop over the 12 tensors (same values).
+        torch._foreach_lerp_(list(self.critic_target.parameters()), list(self.critic.parameters()), self.cfg.tau)
         for b, tb in zip(self.critic.buffers(), self.critic_target.buffers()):
             tb.copy_(b)
 

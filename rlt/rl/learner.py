@@ -257,3 +257,235 @@ class AsyncLearner:
             if self.proc.is_alive():
                 self.proc.kill()
         self.proc = None
+
+
+# --- the split learner: critic and actor updates in two processes ------------------------------
+
+
+class SharedWeights:
+    """A module's parameters as one float32 block in shared memory: the owning process writes
+    it after each of its updates, the others copy it into their own module. The lock makes a
+    read see one whole version, never a half-written one."""
+
+    def __init__(self, ctx, module: torch.nn.Module):
+        self.block = ctx.RawArray("f", sum(p.numel() for p in module.parameters()))
+        self.version = ctx.RawValue("q", 0)
+        self.lock = ctx.Lock()
+
+    def write(self, module: torch.nn.Module) -> None:
+        flat = torch.frombuffer(self.block, dtype=torch.float32)
+        with torch.no_grad(), self.lock:
+            torch.cat([p.detach().flatten() for p in module.parameters()], out=flat)
+            self.version.value += 1
+
+    def read(self, module: torch.nn.Module, seen: int) -> int:
+        """Copy the newest version into `module` if it is newer than `seen`; returns its version."""
+        if self.version.value == seen:
+            return seen
+        flat = torch.frombuffer(self.block, dtype=torch.float32)
+        with torch.no_grad(), self.lock:
+            i = 0
+            for p in module.parameters():
+                p.copy_(flat[i:i + p.numel()].view_as(p))
+                i += p.numel()
+            return self.version.value
+
+
+def _split_main(role: str, cfg_dict: dict, agent_state: bytes, buffer_state: bytes, rng_state: dict,
+                learning: dict, shared: dict, threads: int, inbox, outbox) -> None:
+    """One of the split learner's two processes. role "critic": critic updates within the UTD
+    budget (a' from the newest actor weights); each time the actor is owed an update it
+    publishes Q_1 and releases the `actor_due` semaphore. role "actor": one actor update per
+    release, against the newest Q_1. Both mirror the replay buffer from their inbox and sample
+    their own batches."""
+    try:
+        torch.set_num_threads(threads)
+        cfg = RLTConfig.from_dict(cfg_dict)
+        agent = RLTAgent(cfg)
+        agent.load_state_dict(_from_bytes(agent_state))
+        buf = ChunkReplayBuffer.from_state_dict(_from_bytes(buffer_state))
+        rng = np.random.default_rng()
+        rng.bit_generator.state = rng_state
+        counts, due = shared["counts"], shared["actor_due"]
+        seen = {"actor": shared["actor"].version.value, "q1": shared["q1"].version.value}
+        stats = {"updates": 0, "update_seconds": 0.0, "update_cpu_seconds": 0.0}
+        outbox.put(("started", role))
+        while True:
+            # the critic blocks on its inbox only when it owes nothing; the actor never blocks
+            # there (it waits on the semaphore below)
+            idle = role == "critic" and owed_updates(cfg, learning, buf.num_added, agent.num_critic_updates) == 0
+            try:
+                msg = inbox.get() if idle else inbox.get_nowait()
+            except queue.Empty:
+                msg = None
+            if msg is not None:
+                if msg[0] == "transitions":
+                    buf.append_transitions(msg[1])
+                elif msg[0] == "state":
+                    outbox.put(("state", role, _to_bytes(agent.state_dict()), rng.bit_generator.state))
+                elif msg[0] == "stop":
+                    outbox.put(("stopped", role, stats))
+                    return
+                continue
+            if role == "actor" and not due.acquire(timeout=0.005):
+                continue
+            wall0, cpu0 = time.perf_counter(), time.thread_time()
+            if role == "critic":
+                seen["actor"] = shared["actor"].read(agent.actor, seen["actor"])
+                agent.update_critic(buf.sample(cfg.batch_size, rng))
+                counts[0] = agent.num_critic_updates
+                if agent.actor_update_due():
+                    shared["q1"].write(agent.critic.q1)
+                    agent.num_actor_updates += 1  # owed from here on; the actor process runs it
+                    due.release()
+            else:
+                seen["q1"] = shared["q1"].read(agent.critic.q1, seen["q1"])
+                agent.update_actor(buf.sample(cfg.batch_size, rng))
+                shared["actor"].write(agent.actor)
+                counts[1] = agent.num_actor_updates
+            stats["updates"] += 1
+            stats["update_seconds"] += time.perf_counter() - wall0
+            stats["update_cpu_seconds"] += time.thread_time() - cpu0
+    except BaseException as e:  # the rollout process raises it (a NaN stops the run there too)
+        outbox.put(("error", type(e).__name__, f"{role} process: {e}\n{traceback.format_exc()}"))
+
+
+class SplitLearner:
+    """`learner: async_split`: the learner on two processes, so that it can use more than one
+    core. A critic process runs the critic updates (with their Polyak steps) within the UTD
+    budget; an actor process runs one actor update per `critic_updates_per_actor_update` of
+    them, against the Q_1 weights the critic published at that point. The rollout process acts
+    with the newest actor weights, as with `async`. Each side sees the other's newest weights
+    rather than the ones of the same step (a' may come from an actor one update old; the actor
+    update uses its own batch), so runs are not bit-reproducible; the budget is exact, and
+    checkpoints gather both processes' state after they have caught up."""
+
+    def __init__(self, agent: RLTAgent, buf: ChunkReplayBuffer, rng: np.random.Generator, cfg: RLTConfig,
+                 max_lag: int = 250, threads: int = 1):
+        if max_lag < 0:
+            raise ValueError(f"max_lag must be >= 0, got {max_lag}")
+        self.agent, self.buf, self.rng, self.cfg = agent, buf, rng, cfg
+        self.max_lag, self.threads = max_lag, threads
+        self.learning: dict | None = None
+        self.procs: dict = {}
+        self.waited = 0.0
+        self.stats: dict = {}
+
+    def start(self, learning: dict | None, initial_updates: int) -> dict:
+        if learning is None:  # the initial burst runs here, before the split
+            learning = initial_burst(self.agent, self.buf, self.rng, self.cfg.batch_size, initial_updates)
+        self.learning = learning
+        ctx = mp.get_context("spawn")
+        self.shared = {"actor": SharedWeights(ctx, self.agent.actor), "q1": SharedWeights(ctx, self.agent.critic.q1),
+                       "counts": ctx.RawArray("q", [self.agent.num_critic_updates, self.agent.num_actor_updates]),
+                       "actor_due": ctx.Semaphore(0)}
+        self.shared["actor"].write(self.agent.actor)
+        self.shared["q1"].write(self.agent.critic.q1)
+        self.seen = self.shared["actor"].version.value
+        self.outbox = ctx.Queue()
+        agent_state, buffer_state = _to_bytes(self.agent.state_dict()), _to_bytes(self.buf.state_dict())
+        actor_rng = np.random.default_rng(self.rng.integers(2**63))  # the actor's own batch sampler
+        for role, rng in (("critic", self.rng), ("actor", actor_rng)):
+            inbox = ctx.Queue()
+            proc = ctx.Process(target=_split_main, daemon=True, name=f"rlt-{role}", args=(
+                role, self.cfg.to_dict(), agent_state, buffer_state, rng.bit_generator.state, learning,
+                self.shared, self.threads, inbox, self.outbox))
+            proc.start()
+            self.procs[role] = (proc, inbox)
+        self.sent = self.buf.num_added
+        for _ in self.procs:
+            self._expect("started")
+        return learning
+
+    def _get(self, block: bool):
+        while True:
+            try:
+                msg = self.outbox.get(timeout=0.05) if block else self.outbox.get_nowait()
+            except queue.Empty:
+                dead = [r for r, (p, _) in self.procs.items() if not p.is_alive()]
+                if dead:
+                    self.close()
+                    raise RuntimeError(f"the split learner's {dead[0]} process died")
+                if not block:
+                    return None
+                continue
+            if msg[0] == "error":
+                self.close()
+                exc = FloatingPointError if msg[1] == "FloatingPointError" else RuntimeError
+                raise exc(f"learner process: {msg[2]}")
+            return msg
+
+    def _expect(self, kind: str):
+        while True:
+            msg = self._get(block=True)
+            if msg[0] == kind:
+                return msg
+
+    def _lag(self) -> int:
+        return owed_updates(self.cfg, self.learning, self.sent, int(self.shared["counts"][0]))
+
+    def _refresh(self) -> None:
+        self.seen = self.shared["actor"].read(self.agent.actor, self.seen)
+        self.agent.num_critic_updates = int(self.shared["counts"][0])
+
+    def _ship(self) -> None:
+        k = self.buf.num_added - self.sent
+        if k > 0:
+            rows = self.buf.recent_transitions(k)
+            for _, inbox in self.procs.values():
+                inbox.put(("transitions", rows))
+            self.sent = self.buf.num_added
+
+    def _wait(self, max_lag: int, actor_too: bool = False) -> None:
+        """Until the critic is at most `max_lag` updates behind (and, with actor_too, the actor
+        has run every update the critic owed it)."""
+        counts = self.shared["counts"]
+        while self._lag() > max_lag or (actor_too and counts[1] < counts[0] // self.cfg.critic_updates_per_actor_update):
+            self._get(block=False)  # raises a process's error
+            time.sleep(0.001)
+        self._refresh()
+
+    def after_chunk(self) -> None:
+        self._ship()
+        self._get(block=False)
+        t0 = time.perf_counter()
+        self._wait(self.max_lag)
+        self.waited += time.perf_counter() - t0
+
+    def catch_up(self) -> None:
+        self._ship()
+        self._wait(0, actor_too=True)
+
+    def sync_state(self) -> None:
+        """The critic process's agent (critic, targets, critic optimizer, counters, batch sampler)
+        with the actor process's actor and actor optimizer, after both caught up."""
+        if not self.procs:
+            return
+        self.catch_up()
+        for _, inbox in self.procs.values():
+            inbox.put(("state",))
+        got = {m[1]: m for m in (self._expect("state") for _ in range(2))}
+        state = _from_bytes(got["critic"][2])
+        actor_state = _from_bytes(got["actor"][2])
+        for k in ("actor", "actor_opt", "num_actor_updates"):
+            state[k] = actor_state[k]
+        state["act_gen"] = self.agent.act_gen.get_state()
+        self.agent.load_state_dict(state)
+        self.rng.bit_generator.state = got["critic"][3]
+
+    def close(self) -> None:
+        procs, self.procs = self.procs, {}
+        for role, (proc, inbox) in procs.items():
+            if proc.is_alive():
+                inbox.put(("stop",))
+        for role, (proc, inbox) in procs.items():
+            proc.join(timeout=10)
+            if proc.is_alive():
+                proc.kill()
+        while True:  # the processes' own timing, for benchmarks/online_speed.py
+            try:
+                msg = self.outbox.get_nowait()
+            except (queue.Empty, AttributeError):
+                break
+            if msg[0] == "stopped":
+                self.stats[msg[1]] = msg[2]

@@ -15,8 +15,8 @@
               the reference); only those steps are stored and trained on;
       after every chunk: the learner catches up to `utd_ratio` critic updates per stored
               transition (`learner: sync`, deterministic), or a learner process trains
-              meanwhile and the rollout picks up its newest actor weights (`learner: async`,
-              rlt/rl/learner.py);
+              meanwhile and the rollout picks up its newest actor weights (`learner: async`;
+              `async_split` puts critic and actor updates in two processes; rlt/rl/learner.py);
     every `eval_every` episodes: deterministic actor on fixed evaluation seeds (the same seeds
               as the base VLA's `eval_base`), no interventions, nothing stored;
     every `checkpoint_every` episodes: an atomic checkpoint keyed by the run's params hash.
@@ -49,7 +49,7 @@ from rlt.eval.rollout import eval_seeds
 from rlt.rl.agent import RLTAgent
 from rlt.rl.config import RLTConfig
 from rlt.rl.interventions import InterventionConfig, InterventionRule
-from rlt.rl.learner import AsyncLearner, SyncLearner
+from rlt.rl.learner import AsyncLearner, SplitLearner, SyncLearner
 from rlt.rl.replay import ChunkReplayBuffer
 from rlt.rl_token.model import RLToken, rl_token_inputs
 from rlt.utils import atomic_torch_save
@@ -63,6 +63,7 @@ EVAL_SETTING_BASE = {"critical": 0, "full": 100_000}
 TRAIN_SEED_BASE = 2_000_000
 DECISION_STEPS = 10  # control steps between the operator's take-over decisions (RLT's chunk C at 50 Hz)
 WARMUP_SEED_BASE = 3_000_000
+LEARNERS = ("sync", "async", "async_split")  # rlt/rl/learner.py
 _ENV_KEYS = {f.name for f in dataclasses.fields(EnvConfig)} - {"image_size", "render"}
 _TELEOP_KEYS = {f.name for f in dataclasses.fields(TeleopConfig)}
 
@@ -95,14 +96,16 @@ class TrainOnlineConfig:
     threads: int = 1  # torch threads (one run per core is the efficient layout here)
     # "sync": rollout and updates alternate in one process (deterministic; the DVC results).
     # "async": a learner process trains while the rollout acts (rlt/rl/learner.py); it is behind
-    # by at most `async_max_lag` updates (250 ~ 2 s of robot data at UTD 5). Two processes: with
-    # two runs side by side (`rlt.repro -j 2`) it only adds contention.
+    # by at most `async_max_lag` updates (250 ~ 2 s of robot data at UTD 5). "async_split": the
+    # critic updates in one process and the actor updates in another, so the learner can use
+    # more than one core (the rollout shares the actor's). Extra processes: with two runs side
+    # by side (`rlt.repro -j 2`) they only add contention.
     learner: str = "sync"
     async_max_lag: int = 250
 
     def __post_init__(self):
-        if self.learner not in ("sync", "async"):
-            raise ValueError(f"learner must be 'sync' or 'async', got {self.learner!r}")
+        if self.learner not in LEARNERS:
+            raise ValueError(f"learner must be one of {LEARNERS}, got {self.learner!r}")
         if self.async_max_lag < 0:
             raise ValueError(f"async_max_lag must be >= 0, got {self.async_max_lag!r}")
         for k in ("episodes_critical", "initial_updates", "eval_episodes"):
@@ -437,8 +440,12 @@ def train_online(cfg: TrainOnlineConfig, task: str, seed: int, vla: VLA, rl_toke
     # UTD: `utd_ratio` critic updates per stored transition since learning started, caught up
     # after every chunk (sync) or by the learner process (async). A NaN raises FloatingPointError
     # and stops the run with the last checkpoint intact.
-    learner = (AsyncLearner(agent, buf, rng, rcfg, max_lag=cfg.async_max_lag, threads=cfg.threads)
-               if cfg.learner == "async" else SyncLearner(agent, buf, rng, rcfg))
+    if cfg.learner == "async":
+        learner = AsyncLearner(agent, buf, rng, rcfg, max_lag=cfg.async_max_lag, threads=cfg.threads)
+    elif cfg.learner == "async_split":
+        learner = SplitLearner(agent, buf, rng, rcfg, max_lag=cfg.async_max_lag, threads=cfg.threads)
+    else:
+        learner = SyncLearner(agent, buf, rng, rcfg)
     ro.after_chunk = learner.after_chunk
 
     def stored(row):
@@ -468,7 +475,7 @@ def train_online(cfg: TrainOnlineConfig, task: str, seed: int, vla: VLA, rl_toke
     s["wall"] = time.perf_counter() - wall0
     save()
     ro.env.close()
-    if cfg.learner == "async":  # the learner process's own timing (benchmarks/online_speed.py)
+    if cfg.learner != "sync":  # the learner processes' own timing (benchmarks/online_speed.py)
         log(f"train_online {task}/{seed}: async learner {learner.stats}, rollout waited {learner.waited:.1f} s")
         return result() | {"learner": {**learner.stats, "waited_seconds": learner.waited}}
     return result()
