@@ -77,12 +77,11 @@ def guarded_step(agent: str, name: str, loss: torch.Tensor, net: nn.Module, opt,
     return grad_norm
 
 
-def fused_adam(params, lr: float) -> torch.optim.Adam:
-    """Adam with its fused multi-tensor kernel (CPU and CUDA): the learner is overhead-bound
-    once bf16 autocast halves the matmul time, and the per-tensor Python loop of the default
-    Adam was ~15 % of an update (benchmarks/learner_speed.py --bf16). Same update rule; the
-    kernel's rounding differs from the loop's in the last bits."""
-    return torch.optim.Adam(params, lr=lr, fused=True)
+def multi_tensor_adam(params, lr: float) -> torch.optim.Adam:
+    """Adam on its multi-tensor (foreach) path, which torch picks by default only for CUDA
+    tensors: on CPU the default per-tensor Python loop was ~15 % of an update in the profiler
+    once bf16 autocast halved the matmul time. Bit-identical to the loop (tested)."""
+    return torch.optim.Adam(params, lr=lr, foreach=True)
 
 
 class RLTAgent:
@@ -98,8 +97,8 @@ class RLTAgent:
         self.critic_target = TwinCritic(cfg.state_dim, cfg.action_dim, cfg.chunk, cfg.hidden_dims, **net_kw)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
-        self.actor_opt = fused_adam(self.actor.parameters(), cfg.actor_lr)
-        self.critic_opt = fused_adam(self.critic.parameters(), cfg.critic_lr)
+        self.actor_opt = multi_tensor_adam(self.actor.parameters(), cfg.actor_lr)
+        self.critic_opt = multi_tensor_adam(self.critic.parameters(), cfg.critic_lr)
         # Separate streams: rollout sampling must not shift the learner's noise (async loops).
         self.update_gen = torch.Generator().manual_seed(cfg.seed + 1)
         self.act_gen = torch.Generator().manual_seed(cfg.seed + 2)
