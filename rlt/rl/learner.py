@@ -306,6 +306,8 @@ def _split_main(role: str, cfg_dict: dict, agent_state: bytes, buffer_state: byt
         buf = ChunkReplayBuffer.from_state_dict(_from_bytes(buffer_state))
         rng = np.random.default_rng()
         rng.bit_generator.state = rng_state
+        if role == "actor":  # its own noise stream (the critic process keeps the checkpointed one)
+            agent.update_gen.manual_seed(int(rng.integers(2**62)))
         counts, due = shared["counts"], shared["actor_due"]
         seen = {"actor": shared["actor"].version.value, "q1": shared["q1"].version.value}
         stats = {"updates": 0, "update_seconds": 0.0, "update_cpu_seconds": 0.0}
