@@ -1,6 +1,6 @@
-"""The learner side of online RLT (Alg. 1 lines 13-17): synchronous, or in its own process.
+"""The learner side of online RLT (Alg. 1 lines 13-17): synchronous, or in other processes.
 
-Both keep the same update-to-data accounting: `utd_ratio` critic updates per chunk transition
+All keep the same update-to-data accounting: `utd_ratio` critic updates per chunk transition
 stored since learning started (`learning = {"added", "updates"}` marks that point), so a run's
 total number of updates does not depend on the mode.
 
@@ -13,6 +13,9 @@ total number of updates does not depend on the mode.
                   behind (it never runs ahead of the UTD budget). Timing decides which weights act
                   when, so runs are not bit-reproducible; checkpoints and evaluation rounds wait
                   for the learner to catch up first, so they see exactly the budgeted updates.
+    SplitLearner  the learner itself on two processes (one core cannot run UTD 5 in real time
+                  here): critic updates in one, actor updates in another beside the rollout,
+                  weights crossing in shared memory. Same budget and checkpoints as AsyncLearner.
 
 The rollout process's `RLTAgent` stays the actor that acts (its own `act_gen` stream); with the
 async learner its networks are refreshed from the learner, and at a checkpoint `sync_state()`
