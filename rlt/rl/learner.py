@@ -78,6 +78,13 @@ class SyncLearner:
         pass
 
 
+def learner_error(msg: tuple) -> Exception:
+    """The exception a learner process's ("error", type name, text) message stands for: a NaN
+    stays a FloatingPointError (the run stops with its last good checkpoint), all else RuntimeError."""
+    exc = FloatingPointError if msg[1] == "FloatingPointError" else RuntimeError
+    return exc(f"learner process: {msg[2]}")
+
+
 def _to_bytes(obj) -> bytes:
     """Tensors cross the process boundary as torch.save bytes: torch's multiprocessing reductions
     would otherwise pass them through shared memory file descriptors, which run out under load."""
@@ -182,8 +189,7 @@ class AsyncLearner:
                 continue
             if msg[0] == "error":
                 self.close()
-                exc = FloatingPointError if msg[1] == "FloatingPointError" else RuntimeError
-                raise exc(f"learner process: {msg[2]}")
+                raise learner_error(msg)
             return msg
 
     def _expect(self, kind: str):
@@ -416,8 +422,7 @@ class SplitLearner:
                 continue
             if msg[0] == "error":
                 self.close()
-                exc = FloatingPointError if msg[1] == "FloatingPointError" else RuntimeError
-                raise exc(f"learner process: {msg[2]}")
+                raise learner_error(msg)
             return msg
 
     def _expect(self, kind: str):
