@@ -399,3 +399,29 @@ def test_ablation_configs_train(overrides):
     infos = [agent.update(buf.sample(cfg.batch_size, rng)) for _ in range(4)]
     assert all(np.isfinite(v) for i in infos for v in i.values())
     assert agent.act(np.zeros(cfg.state_dim), np.zeros((cfg.chunk, cfg.action_dim))).shape == (cfg.chunk, cfg.action_dim)
+
+
+@pytest.mark.parametrize("bf16", [False, True])
+def test_multi_tensor_optimizer_steps_match_the_per_tensor_loops(bf16):
+    """RLTAgent's foreach Adam and multi-tensor Polyak step give bit-for-bit the weights of
+    torch's default per-tensor Adam loop and a per-tensor lerp (so the speed-up changed no result)."""
+    cfg = tiny_cfg(bf16_autocast=bf16)
+    buf = filled_buffer(cfg)
+    fast, loop = RLTAgent(cfg), RLTAgent(cfg)
+    loop.actor_opt = torch.optim.Adam(loop.actor.parameters(), lr=cfg.actor_lr, foreach=False)
+    loop.critic_opt = torch.optim.Adam(loop.critic.parameters(), lr=cfg.critic_lr, foreach=False)
+
+    def polyak_loop():
+        with torch.no_grad():
+            for p, tp in zip(loop.critic.parameters(), loop.critic_target.parameters()):
+                tp.lerp_(p, cfg.tau)
+
+    loop._polyak = polyak_loop
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        batch = buf.sample(cfg.batch_size, rng)
+        fast.update(batch)
+        loop.update(batch)
+    for name in ("actor", "critic", "critic_target"):
+        for (k, a), b in zip(getattr(fast, name).state_dict().items(), getattr(loop, name).state_dict().values()):
+            assert torch.equal(a, b), f"{name}.{k}"
