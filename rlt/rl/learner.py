@@ -78,11 +78,31 @@ class SyncLearner:
         pass
 
 
-def learner_error(msg: tuple) -> Exception:
+def _learner_error(msg: tuple) -> Exception:
     """The exception a learner process's ("error", type name, text) message stands for: a NaN
     stays a FloatingPointError (the run stops with its last good checkpoint), all else RuntimeError."""
     exc = FloatingPointError if msg[1] == "FloatingPointError" else RuntimeError
     return exc(f"learner process: {msg[2]}")
+
+
+def _next_message(outbox, procs: dict, close, block: bool, timeout: float):
+    """The next message from the learner processes' `outbox`, or None if there is none and not
+    `block`. An error message closes the learner (`close`) and raises it; a process in `procs`
+    (name -> Process) that died without one raises RuntimeError."""
+    while True:
+        try:
+            msg = outbox.get(timeout=timeout) if block else outbox.get_nowait()
+        except queue.Empty:
+            for name, proc in procs.items():
+                if not proc.is_alive():
+                    raise RuntimeError(f"the {name} process died (exit code {proc.exitcode})")
+            if not block:
+                return None
+            continue
+        if msg[0] == "error":
+            close()
+            raise _learner_error(msg)
+        return msg
 
 
 def _to_bytes(obj) -> bytes:
@@ -97,17 +117,31 @@ def _from_bytes(b: bytes):
     return torch.load(io.BytesIO(b), weights_only=False)
 
 
+def _poll(inbox, block: bool):
+    """The next message of a learner process's inbox; None if there is none and not `block`."""
+    try:
+        return inbox.get() if block else inbox.get_nowait()
+    except queue.Empty:
+        return None
+
+
+def _process_setup(cfg_dict: dict, agent_state: bytes, buffer_state: bytes, rng_state: dict, threads: int):
+    """A learner process's own copies of the config, agent, replay buffer and batch sampler."""
+    torch.set_num_threads(threads)
+    cfg = RLTConfig.from_dict(cfg_dict)
+    agent = RLTAgent(cfg)
+    agent.load_state_dict(_from_bytes(agent_state))
+    buf = ChunkReplayBuffer.from_state_dict(_from_bytes(buffer_state))
+    rng = np.random.default_rng()
+    rng.bit_generator.state = rng_state
+    return cfg, agent, buf, rng
+
+
 def _learner_main(cfg_dict: dict, agent_state: dict, buffer_state: dict, rng_state: dict, learning: dict | None,
                   initial_updates: int, weights_every: int, threads: int, inbox, outbox) -> None:
     """The learner process: mirror the buffer from `inbox`, train within the UTD budget, publish weights."""
     try:
-        torch.set_num_threads(threads)
-        cfg = RLTConfig.from_dict(cfg_dict)
-        agent = RLTAgent(cfg)
-        agent.load_state_dict(_from_bytes(agent_state))
-        buf = ChunkReplayBuffer.from_state_dict(_from_bytes(buffer_state))
-        rng = np.random.default_rng()
-        rng.bit_generator.state = rng_state
+        cfg, agent, buf, rng = _process_setup(cfg_dict, agent_state, buffer_state, rng_state, threads)
         if learning is None:
             learning = initial_burst(agent, buf, rng, cfg.batch_size, initial_updates)
 
@@ -120,10 +154,7 @@ def _learner_main(cfg_dict: dict, agent_state: dict, buffer_state: dict, rng_sta
         stats = {"updates": 0, "update_seconds": 0.0, "update_cpu_seconds": 0.0}  # online updates only
         while True:
             owed = owed_updates(cfg, learning, buf.num_added, agent.num_critic_updates)
-            try:  # block for the next message only when there is nothing to train on
-                msg = inbox.get(block=owed == 0, timeout=None if owed == 0 else 0)
-            except queue.Empty:
-                msg = None
+            msg = _poll(inbox, block=owed == 0)  # block only when there is nothing to train on
             if msg is not None:
                 if msg[0] == "transitions":
                     buf.append_transitions(msg[1])
@@ -178,19 +209,7 @@ class AsyncLearner:
     # --- messages -------------------------------------------------------------------------
 
     def _get(self, block: bool):
-        while True:
-            try:
-                msg = self.outbox.get(timeout=1.0) if block else self.outbox.get_nowait()
-            except queue.Empty:
-                if not block:
-                    return None
-                if not self.proc.is_alive():
-                    raise RuntimeError(f"the learner process died (exit code {self.proc.exitcode})")
-                continue
-            if msg[0] == "error":
-                self.close()
-                raise learner_error(msg)
-            return msg
+        return _next_message(self.outbox, {"learner": self.proc}, self.close, block, timeout=1.0)
 
     def _expect(self, kind: str):
         """Block for the next message of `kind`, applying weight updates that come before it."""
@@ -308,13 +327,7 @@ def _split_main(role: str, cfg_dict: dict, agent_state: bytes, buffer_state: byt
     release, against the newest Q_1. Both mirror the replay buffer from their inbox and sample
     their own batches."""
     try:
-        torch.set_num_threads(threads)
-        cfg = RLTConfig.from_dict(cfg_dict)
-        agent = RLTAgent(cfg)
-        agent.load_state_dict(_from_bytes(agent_state))
-        buf = ChunkReplayBuffer.from_state_dict(_from_bytes(buffer_state))
-        rng = np.random.default_rng()
-        rng.bit_generator.state = rng_state
+        cfg, agent, buf, rng = _process_setup(cfg_dict, agent_state, buffer_state, rng_state, threads)
         if role == "actor":  # its own noise stream (the critic process keeps the checkpointed one)
             agent.update_gen.manual_seed(int(rng.integers(2**62)))
         counts, due = shared["counts"], shared["actor_due"]
@@ -325,10 +338,7 @@ def _split_main(role: str, cfg_dict: dict, agent_state: bytes, buffer_state: byt
             # the critic blocks on its inbox only when it owes nothing; the actor never blocks
             # there (it waits on the semaphore below)
             idle = role == "critic" and owed_updates(cfg, learning, buf.num_added, agent.num_critic_updates) == 0
-            try:
-                msg = inbox.get() if idle else inbox.get_nowait()
-            except queue.Empty:
-                msg = None
+            msg = _poll(inbox, block=idle)
             if msg is not None:
                 if msg[0] == "transitions":
                     buf.append_transitions(msg[1])
@@ -409,21 +419,8 @@ class SplitLearner:
         return learning
 
     def _get(self, block: bool):
-        while True:
-            try:
-                msg = self.outbox.get(timeout=0.05) if block else self.outbox.get_nowait()
-            except queue.Empty:
-                dead = [r for r, (p, _) in self.procs.items() if not p.is_alive()]
-                if dead:
-                    self.close()
-                    raise RuntimeError(f"the split learner's {dead[0]} process died")
-                if not block:
-                    return None
-                continue
-            if msg[0] == "error":
-                self.close()
-                raise learner_error(msg)
-            return msg
+        procs = {role: proc for role, (proc, _) in self.procs.items()}
+        return _next_message(self.outbox, procs, self.close, block, timeout=0.05)
 
     def _expect(self, kind: str):
         while True:
