@@ -4,6 +4,7 @@ Fast (a few seconds each, one thread), real training steps, asserted outcomes.""
 
 from __future__ import annotations
 
+import copy
 import io
 
 import numpy as np
@@ -402,12 +403,17 @@ def test_ablation_configs_train(overrides):
 
 
 @pytest.mark.parametrize("bf16", [False, True])
-def test_multi_tensor_optimizer_steps_match_the_per_tensor_loops(bf16):
-    """RLTAgent's foreach Adam and multi-tensor Polyak step give bit-for-bit the weights of
-    torch's default per-tensor Adam loop and a per-tensor lerp (so the speed-up changed no result)."""
-    cfg = tiny_cfg(bf16_autocast=bf16)
+def test_multi_tensor_optimizer_steps_match_the_per_tensor_loops(bf16, monkeypatch):
+    """RLTAgent's foreach Adam, foreach grad clipping and multi-tensor Polyak step give bit-for-bit
+    the weights of torch's default per-tensor Adam loop, a per-tensor clip and a per-tensor lerp (so
+    the speed-up changed no result). A tiny clip norm makes every update clip."""
+    cfg = tiny_cfg(bf16_autocast=bf16, grad_clip=0.01)
     buf = filled_buffer(cfg)
+    rng = np.random.default_rng(0)
+    batches = [buf.sample(cfg.batch_size, rng) for _ in range(20)]
     fast, loop = RLTAgent(cfg), RLTAgent(cfg)
+    for batch in batches:
+        fast.update(batch)
     loop.actor_opt = torch.optim.Adam(loop.actor.parameters(), lr=cfg.actor_lr, foreach=False)
     loop.critic_opt = torch.optim.Adam(loop.critic.parameters(), lr=cfg.critic_lr, foreach=False)
 
@@ -417,11 +423,29 @@ def test_multi_tensor_optimizer_steps_match_the_per_tensor_loops(bf16):
                 tp.lerp_(p, cfg.tau)
 
     loop._polyak = polyak_loop
-    rng = np.random.default_rng(0)
-    for _ in range(20):
-        batch = buf.sample(cfg.batch_size, rng)
-        fast.update(batch)
+    clip = torch.nn.utils.clip_grad_norm_
+    monkeypatch.setattr(torch.nn.utils, "clip_grad_norm_", lambda p, m, foreach=None: clip(p, m, foreach=False))
+    for batch in batches:
         loop.update(batch)
     for name in ("actor", "critic", "critic_target"):
         for (k, a), b in zip(getattr(fast, name).state_dict().items(), getattr(loop, name).state_dict().values()):
             assert torch.equal(a, b), f"{name}.{k}"
+
+
+def test_fused_adam_is_the_learner_processes_choice_and_does_not_travel_in_checkpoints():
+    """The async learner processes run torch's fused Adam; a checkpoint they write must not switch
+    a synchronous agent that loads it off the bit-identical multi-tensor path."""
+    cfg = tiny_cfg()
+    buf = filled_buffer(cfg)
+    rng = np.random.default_rng(0)
+    learner = RLTAgent(cfg)
+    learner.use_fused_adam()
+    for _ in range(4):
+        learner.update(buf.sample(cfg.batch_size, rng))
+    assert all(g["fused"] for g in learner.critic_opt.param_groups)
+    sync = RLTAgent(cfg)  # deep copies: an optimizer loads moment tensors without copying them
+    sync.load_state_dict(copy.deepcopy(learner.state_dict()))
+    for opt in (sync.actor_opt, sync.critic_opt):
+        assert all(g["foreach"] and not g["fused"] for g in opt.param_groups)
+    sync.update(buf.sample(cfg.batch_size, rng))  # the loaded moments and step count carry on
+    assert all(float(st["step"]) == 5 for st in sync.critic_opt.state.values())

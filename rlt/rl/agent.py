@@ -71,7 +71,9 @@ def guarded_step(agent: str, name: str, loss: torch.Tensor, net: nn.Module, opt,
     check_finite(agent, f"{name} loss", loss, step)
     opt.zero_grad(set_to_none=True)
     loss.backward()
-    grad_norm = nn.utils.clip_grad_norm_(net.parameters(), grad_clip)
+    # foreach: one multi-tensor norm and scale instead of a loop over the tensors; the same
+    # values bit for bit (tested), ~5 % of a bf16 critic update less
+    grad_norm = nn.utils.clip_grad_norm_(net.parameters(), grad_clip, foreach=True)
     check_finite(agent, f"{name} grad norm", grad_norm, step)
     opt.step()
     return grad_norm
@@ -82,6 +84,15 @@ def multi_tensor_adam(params, lr: float) -> torch.optim.Adam:
     tensors: on CPU the default per-tensor Python loop was ~15 % of an update in the profiler
     once bf16 autocast halved the matmul time. Bit-identical to the loop (tested)."""
     return torch.optim.Adam(params, lr=lr, foreach=True)
+
+
+def set_adam_kernel(opt: torch.optim.Adam, fused: bool) -> None:
+    """Switch an Adam between the multi-tensor path (bit-identical to the loop) and torch's fused
+    CPU kernel: ~10 % cheaper per bf16 critic update, equal only to rounding. The async learner
+    processes use fused (their runs are timing-dependent anyway); the synchronous loop never does,
+    so the same seed keeps giving the same result. The state (step, moments) is the same for both."""
+    for g in opt.param_groups:
+        g["fused"], g["foreach"] = (True, False) if fused else (None, True)
 
 
 class RLTAgent:
@@ -104,6 +115,12 @@ class RLTAgent:
         self.act_gen = torch.Generator().manual_seed(cfg.seed + 2)
         self.num_critic_updates = 0
         self.num_actor_updates = 0
+        self.fused_adam = False  # see set_adam_kernel; only the async learner processes set it
+
+    def use_fused_adam(self, fused: bool = True) -> None:
+        self.fused_adam = fused
+        for opt in (self.actor_opt, self.critic_opt):
+            set_adam_kernel(opt, fused)
 
     def _autocast(self):
         return torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.cfg.bf16_autocast)
@@ -230,6 +247,7 @@ class RLTAgent:
         self.critic_target.load_state_dict(state["critic_target"])
         self.actor_opt.load_state_dict(state["actor_opt"])
         self.critic_opt.load_state_dict(state["critic_opt"])
+        self.use_fused_adam(self.fused_adam)  # the saved param groups carry the saver's kernel choice
         self.update_gen.set_state(state["update_gen"])
         self.act_gen.set_state(state["act_gen"])
         self.num_critic_updates = int(state["num_critic_updates"])

@@ -131,6 +131,7 @@ def _process_setup(cfg_dict: dict, agent_state: bytes, buffer_state: bytes, rng_
     cfg = RLTConfig.from_dict(cfg_dict)
     agent = RLTAgent(cfg)
     agent.load_state_dict(_from_bytes(agent_state))
+    agent.use_fused_adam()
     buf = ChunkReplayBuffer.from_state_dict(_from_bytes(buffer_state))
     rng = np.random.default_rng()
     rng.bit_generator.state = rng_state
