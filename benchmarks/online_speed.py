@@ -3,7 +3,8 @@
 - simulated robot seconds per wall second during online RL, for the synchronous loop (rollout
   with the frozen VLA + RL token + rendering, then the learner's UTD catch-up after every chunk),
   the async learner process (rlt/rl/learner.py: the two use the two cores) and the split learner
-  (critic updates in one process, actor updates in another beside the rollout),
+  (critic updates in one process; actor updates, and a' for the critic's batches, in another
+  beside the rollout); for the async modes the wall time includes the learner's final catch-up,
 - learner critic updates per second (time inside agent.update only),
 - the learner's achieved GFLOP/s (torch FlopCounterMode per update x updates/s) as a fraction of
   the plain one-thread matmul peak measured in the same run (benchmarks/learner_speed.py), for
@@ -117,16 +118,22 @@ def main():
             timing.update(n=st["updates"], s=st["update_seconds"], cpu=st["update_cpu_seconds"])
         ups, ups_cpu = timing["n"] / timing["s"], timing["n"] / timing["cpu"]
         gflops = (timing["flops"] or 0) * ups_cpu / 1e9
-        print(f"[{mode} learner] online RL ({len(train)} episodes, {robot:.1f} robot s in {wall:.1f} wall s): "
-              f"{robot / wall:.2f} robot s per wall s")
+        # The async learners may still owe up to async_max_lag updates when the last episode
+        # ends; the run's final catch-up (no evaluations or checkpoints before it here) is their
+        # share of the wall time too.
+        tail = res["learner"]["catch_up_seconds"] if mode != "sync" else 0.0
+        print(f"[{mode} learner] online RL ({len(train)} episodes, {robot:.1f} robot s in {wall:.1f} wall s"
+              + (f" + {tail:.1f} s of the learner's final catch-up" if mode != "sync" else "")
+              + f"): {robot / (wall + tail):.2f} robot s per wall s")
         print(f"  learner: {timing['n']} updates in {timing['s']:.1f} s = {ups:.1f} updates/s wall "
               f"[{ups_cpu:.1f}/s per CPU second]"
               + (f"; rollout waited {res['learner']['waited_seconds']:.1f} s for it" if mode != "sync" else
                  f"; {wall - timing['s']:.1f} s rollout (env + render + VLA + RL token)"))
         if mode == "async_split":
             a = res["learner"]["actor"]
-            print(f"  (critic updates only; the actor process ran {a['updates']} actor updates in "
-                  f"{a['update_seconds']:.1f} s beside the rollout)")
+            print(f"  (critic updates only, {res['learner']['critic']['ready_batches']} of them on batches the actor "
+                  f"process prepared with a'; it also ran {a['updates']} actor updates in "
+                  f"{a['update_seconds']:.1f} s, and prepared {a['ready_batches']} batches, beside the rollout)")
         elif timing["flops"]:  # counted in-process (the sync pass, or the initial burst's updates)
             print(f"  learner {timing['flops'] / 1e6:.0f} MFLOP/update, {gflops:.1f} GFLOP/s = "
                   f"{gflops / peak['cpu']:.0%} of the plain fp32 matmul peak"

@@ -362,7 +362,10 @@ def test_async_learner_error_reaches_the_rollout(mode):
     learner.start(None, initial_updates=3)
     rows = buf.recent_transitions(1)
     rows["reward"][:] = np.nan  # a diverged target: the learner's NaN check fires
-    buf.append_transitions(rows)
     with pytest.raises(FloatingPointError, match="learner process.*critic loss"):
-        learner.after_chunk()
+        # the split critic may first use up to 4 batches its actor process prepared before the
+        # NaN arrived; each chunk owes it 5 more updates, so the second chunk surely meets it
+        for _ in range(3):
+            buf.append_transitions(rows)
+            learner.after_chunk()
     assert not (learner.proc if mode == "async" else learner.procs)

@@ -449,3 +449,32 @@ def test_fused_adam_is_the_learner_processes_choice_and_does_not_travel_in_check
         assert all(g["foreach"] and not g["fused"] for g in opt.param_groups)
     sync.update(buf.sample(cfg.batch_size, rng))  # the loaded moments and step count carry on
     assert all(float(st["step"]) == 5 for st in sync.critic_opt.state.values())
+
+
+def test_ready_batches_carry_the_target_action_and_give_the_same_critic_update():
+    """The split learner's ring: a prepared batch holds the sampled transitions plus a' from the
+    producer's actor, and a critic update on it equals one that samples the same batch and
+    draws a' itself from the same noise state. A full ring refuses, an empty one returns None."""
+    import multiprocessing as mp
+
+    from rlt.rl.learner import ReadyBatches
+
+    cfg = tiny_cfg(bf16_autocast=True)
+    buf = filled_buffer(cfg)
+    ring = ReadyBatches(mp.get_context("spawn"), cfg, slots=2)
+    assert ring.take() is None
+    producer, direct, consumer = RLTAgent(cfg), RLTAgent(cfg), RLTAgent(cfg)
+    batches = [buf.sample(cfg.batch_size, np.random.default_rng(s)) for s in range(3)]
+    it = iter(batches)
+    assert ring.put(producer, lambda: dict(next(it))) and ring.put(producer, lambda: dict(next(it)))
+    assert not ring.put(producer, lambda: dict(next(it)))  # full: nothing sampled
+    for b in batches[:2]:
+        views, release = ring.take()
+        for k in ReadyBatches.FIELDS[:-1]:
+            assert torch.equal(views[k], b[k].float()), k
+        consumer.update_critic(views)
+        release()
+        direct.update_critic(b)  # its update_gen is the producer's start state, as consumer never draws
+    for a, b in zip(consumer.critic.parameters(), direct.critic.parameters()):
+        assert torch.equal(a, b)
+    assert ring.put(producer, lambda: dict(batches[2]))  # released slots are free again

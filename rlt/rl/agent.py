@@ -184,9 +184,8 @@ class RLTAgent:
 
     def _update_critic(self, b: dict[str, torch.Tensor]) -> dict[str, float]:
         cfg = self.cfg
+        next_a = b["next_action"] if "next_action" in b else self.target_action(b["next_x"], b["next_reference"])
         with torch.no_grad(), self._autocast():
-            next_a = self.actor.sample(b["next_x"], b["next_reference"], self.update_gen,
-                                       noise_std=cfg.target_noise_std, noise_clip=cfg.target_noise_clip)
             tq1, tq2 = self.critic_target(b["next_x"], next_a)
         bootstrap = b["discount"] * (1.0 - b["terminal"])  # gamma^n, 0 after termination
         target = (b["reward"] + bootstrap * torch.min(tq1, tq2).float()).clamp(cfg.target_min, cfg.target_max)
@@ -197,6 +196,14 @@ class RLTAgent:
         grad_norm = self._step("critic", loss, self.critic, self.critic_opt)
         return {"critic/loss": loss.item(), "critic/q1": q1.mean().item(), "critic/target": target.mean().item(),
                 "critic/grad_norm": grad_norm.item()}
+
+    @torch.no_grad()
+    def target_action(self, next_x: torch.Tensor, next_reference: torch.Tensor) -> torch.Tensor:
+        """a' of the TD target: the actor's sample at x' with TD3's clipped smoothing noise. A batch
+        may bring it precomputed as "next_action" (the split learner's actor process does that)."""
+        with self._autocast():
+            return self.actor.sample(next_x, next_reference, self.update_gen,
+                                     noise_std=self.cfg.target_noise_std, noise_clip=self.cfg.target_noise_clip)
 
     def _step(self, name: str, loss: torch.Tensor, net: nn.Module, opt) -> torch.Tensor:
         return guarded_step("RLTAgent", name, loss, net, opt, self.cfg.grad_clip, self.num_critic_updates)

@@ -14,8 +14,9 @@ total number of updates does not depend on the mode.
                   when, so runs are not bit-reproducible; checkpoints and evaluation rounds wait
                   for the learner to catch up first, so they see exactly the budgeted updates.
     SplitLearner  the learner itself on two processes (one core cannot run UTD 5 in real time
-                  here): critic updates in one, actor updates in another beside the rollout,
-                  weights crossing in shared memory. Same budget and checkpoints as AsyncLearner.
+                  here): critic updates in one; actor updates, and a' for the critic's batches, in
+                  another beside the rollout; weights and batches cross in shared memory. Same
+                  budget and checkpoints as AsyncLearner.
 
 The rollout process's `RLTAgent` stays the actor that acts (its own `act_gen` stream); with the
 async learner its networks are refreshed from the learner, and at a checkpoint `sync_state()`
@@ -192,6 +193,7 @@ class AsyncLearner:
         self.proc = None
         self.updates = agent.num_critic_updates  # the learner's count, as last reported
         self.waited = 0.0  # wall seconds the rollout spent waiting for the learner
+        self.caught_up = 0.0  # wall seconds in catch_up (evaluations, checkpoints, the end of the run)
         self.stats: dict = {}  # the learner's own timing of its online updates, after close()
 
     def start(self, learning: dict | None, initial_updates: int) -> dict:
@@ -250,8 +252,10 @@ class AsyncLearner:
 
     def catch_up(self) -> None:
         """Wait until every budgeted update is done (before evaluations and checkpoints)."""
+        t0 = time.perf_counter()
         self._ship()
         self._wait(0)
+        self.caught_up += time.perf_counter() - t0
 
     def _wait(self, max_lag: int) -> None:
         """Take weight messages until the learner is at most `max_lag` updates behind."""
@@ -320,20 +324,71 @@ class SharedWeights:
             return self.version.value
 
 
+class ReadyBatches:
+    """A ring of `slots` critic batches in shared memory, filled by the split learner's actor
+    process with a' (`RLTAgent.target_action`) already computed, so that ~1/6 of a critic
+    update's work moves to the core the rollout leaves idle. One producer, one consumer:
+    `free` counts empty slots, `filled` ready ones; each side walks the ring in order. The
+    critic takes a ready batch when there is one and samples its own otherwise, so neither
+    process ever waits on the other here."""
+
+    FIELDS = ("x", "action", "reward", "discount", "terminal", "next_x", "next_action")
+
+    def __init__(self, ctx, cfg: RLTConfig, slots: int = 4):
+        B, S, CD = cfg.batch_size, cfg.state_dim, (cfg.chunk, cfg.action_dim)
+        self.shapes = {"x": (B, S), "action": (B, *CD), "reward": (B,), "discount": (B,), "terminal": (B,),
+                       "next_x": (B, S), "next_action": (B, *CD)}
+        size = sum(int(np.prod(v)) for v in self.shapes.values())
+        self.blocks = [ctx.RawArray("f", size) for _ in range(slots)]
+        self.free, self.filled = ctx.Semaphore(slots), ctx.Semaphore(0)
+        self.pos = 0  # this process's place in the ring (each side has its own copy)
+
+    def _views(self, i: int) -> dict[str, torch.Tensor]:
+        flat, out, o = torch.frombuffer(self.blocks[i], dtype=torch.float32), {}, 0
+        for k, shape in self.shapes.items():
+            n = int(np.prod(shape))
+            out[k] = flat[o:o + n].view(shape)
+            o += n
+        return out
+
+    def put(self, agent: RLTAgent, sample) -> bool:
+        """Producer: fill the next slot from `sample()` if one is free; False if none is."""
+        if not self.free.acquire(block=False):
+            return False
+        b = sample()
+        b["next_action"] = agent.target_action(b["next_x"], b["next_reference"])
+        for k, v in self._views(self.pos).items():
+            v.copy_(b[k])
+        self.pos = (self.pos + 1) % len(self.blocks)
+        self.filled.release()
+        return True
+
+    def take(self):
+        """Consumer: (batch views, release) for the next ready slot, or None. Call release()
+        once the update is done with the batch."""
+        if not self.filled.acquire(block=False):
+            return None
+        views = self._views(self.pos)
+        self.pos = (self.pos + 1) % len(self.blocks)
+        return views, self.free.release
+
+
 def _split_main(role: str, cfg_dict: dict, agent_state: bytes, buffer_state: bytes, rng_state: dict,
                 learning: dict, shared: dict, threads: int, inbox, outbox) -> None:
     """One of the split learner's two processes. role "critic": critic updates within the UTD
-    budget (a' from the newest actor weights); each time the actor is owed an update it
-    publishes Q_1 and releases the `actor_due` semaphore. role "actor": one actor update per
-    release, against the newest Q_1. Both mirror the replay buffer from their inbox and sample
-    their own batches."""
+    budget, on a ready batch when the actor process has one (else its own sample, with a' from
+    the newest actor weights); each time the actor is owed an update it publishes Q_1 and
+    releases the `actor_due` semaphore. role "actor": one actor update per release, against the
+    newest Q_1, and in between ready batches for the critic. Both mirror the replay buffer from
+    their inbox and sample their own batches."""
     try:
         cfg, agent, buf, rng = _process_setup(cfg_dict, agent_state, buffer_state, rng_state, threads)
         if role == "actor":  # its own noise stream (the critic process keeps the checkpointed one)
             agent.update_gen.manual_seed(int(rng.integers(2**62)))
-        counts, due = shared["counts"], shared["actor_due"]
+        counts, due, ready = shared["counts"], shared["actor_due"], shared["ready"]
         seen = {"actor": shared["actor"].version.value, "q1": shared["q1"].version.value}
-        stats = {"updates": 0, "update_seconds": 0.0, "update_cpu_seconds": 0.0}
+        stats = {"updates": 0, "update_seconds": 0.0, "update_cpu_seconds": 0.0, "ready_batches": 0}
+        sample = lambda: buf.sample(cfg.batch_size, rng)  # noqa: E731
         outbox.put(("started", role))
         while True:
             # the critic blocks on its inbox only when it owes nothing; the actor never blocks
@@ -349,12 +404,23 @@ def _split_main(role: str, cfg_dict: dict, agent_state: bytes, buffer_state: byt
                     outbox.put(("stopped", role, stats))
                     return
                 continue
-            if role == "actor" and not due.acquire(timeout=0.005):
-                continue
+            if role == "actor" and not due.acquire(block=False):
+                # no actor update owed: prepare a critic batch, or wait briefly for one
+                if ready.put(agent, sample):
+                    stats["ready_batches"] += 1
+                    continue
+                if not due.acquire(timeout=0.005):
+                    continue
             wall0, cpu0 = time.perf_counter(), time.thread_time()
             if role == "critic":
-                seen["actor"] = shared["actor"].read(agent.actor, seen["actor"])
-                agent.update_critic(buf.sample(cfg.batch_size, rng))
+                got = ready.take()
+                if got is None:  # a' from its own copy of the newest actor
+                    seen["actor"] = shared["actor"].read(agent.actor, seen["actor"])
+                    agent.update_critic(sample())
+                else:
+                    agent.update_critic(got[0])
+                    got[1]()
+                    stats["ready_batches"] += 1
                 counts[0] = agent.num_critic_updates
                 if agent.actor_update_due():
                     shared["q1"].write(agent.critic.q1)
@@ -362,7 +428,7 @@ def _split_main(role: str, cfg_dict: dict, agent_state: bytes, buffer_state: byt
                     due.release()
             else:
                 seen["q1"] = shared["q1"].read(agent.critic.q1, seen["q1"])
-                agent.update_actor(buf.sample(cfg.batch_size, rng))
+                agent.update_actor(sample())
                 shared["actor"].write(agent.actor)
                 counts[1] = agent.num_actor_updates
             stats["updates"] += 1
@@ -376,11 +442,14 @@ class SplitLearner:
     """`learner: async_split`: the learner on two processes, so that it can use more than one
     core. A critic process runs the critic updates (with their Polyak steps) within the UTD
     budget; an actor process runs one actor update per `critic_updates_per_actor_update` of
-    them, against the Q_1 weights the critic published at that point. The rollout process acts
-    with the newest actor weights, as with `async`. Each side sees the other's newest weights
-    rather than the ones of the same step (a' may come from an actor one update old; the actor
-    update uses its own batch), so runs are not bit-reproducible; the budget is exact, and
-    checkpoints gather both processes' state after they have caught up."""
+    them, against the Q_1 weights the critic published at that point, and between them fills
+    `ReadyBatches`: critic batches with a' already computed (the rollout leaves that core idle
+    about half the time, and the critic is the bottleneck). The rollout process acts with the
+    newest actor weights, as with `async`. Each side sees the other's newest weights rather than
+    the ones of the same step (a' may come from an actor an update or two old, and a ready batch
+    may predate the last few transitions; the actor update uses its own batch), so runs are not
+    bit-reproducible; the budget is exact, and checkpoints gather both processes' state after
+    they have caught up. Both learner processes run fused Adam (`set_adam_kernel`)."""
 
     def __init__(self, agent: RLTAgent, buf: ChunkReplayBuffer, rng: np.random.Generator, cfg: RLTConfig,
                  max_lag: int = 250, threads: int = 1):
@@ -390,7 +459,7 @@ class SplitLearner:
         self.max_lag, self.threads = max_lag, threads
         self.learning: dict | None = None
         self.procs: dict = {}
-        self.waited = 0.0
+        self.waited = self.caught_up = 0.0
         self.stats: dict = {}
 
     def start(self, learning: dict | None, initial_updates: int) -> dict:
@@ -400,7 +469,7 @@ class SplitLearner:
         ctx = mp.get_context("spawn")
         self.shared = {"actor": SharedWeights(ctx, self.agent.actor), "q1": SharedWeights(ctx, self.agent.critic.q1),
                        "counts": ctx.RawArray("q", [self.agent.num_critic_updates, self.agent.num_actor_updates]),
-                       "actor_due": ctx.Semaphore(0)}
+                       "actor_due": ctx.Semaphore(0), "ready": ReadyBatches(ctx, self.cfg)}
         self.shared["actor"].write(self.agent.actor)
         self.shared["q1"].write(self.agent.critic.q1)
         self.seen = self.shared["actor"].version.value
@@ -461,8 +530,10 @@ class SplitLearner:
         self.waited += time.perf_counter() - t0
 
     def catch_up(self) -> None:
+        t0 = time.perf_counter()
         self._ship()
         self._wait(0, actor_too=True)
+        self.caught_up += time.perf_counter() - t0
 
     def sync_state(self) -> None:
         """The critic process's agent (critic, targets, critic optimizer, counters, batch sampler)

@@ -477,7 +477,8 @@ def train_online(cfg: TrainOnlineConfig, task: str, seed: int, vla: VLA, rl_toke
     ro.env.close()
     if cfg.learner != "sync":  # the learner processes' own timing (benchmarks/online_speed.py)
         log(f"train_online {task}/{seed}: async learner {learner.stats}, rollout waited {learner.waited:.1f} s")
-        return result() | {"learner": {**learner.stats, "waited_seconds": learner.waited}}
+        return result() | {"learner": {**learner.stats, "waited_seconds": learner.waited,
+                                       "catch_up_seconds": learner.caught_up}}
     return result()
 
 
