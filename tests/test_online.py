@@ -369,3 +369,17 @@ def test_async_learner_error_reaches_the_rollout(mode):
             buf.append_transitions(rows)
             learner.after_chunk()
     assert not (learner.proc if mode == "async" else learner.procs)
+
+
+def test_run_speed_is_the_training_episodes_robot_time_over_their_wall_time():
+    """robot_seconds_per_wall_second counts the run's training episodes only: not robot_seconds
+    (which includes the warmup stage's data) over the run's wall time (evaluations included)."""
+    from rlt.rl.online import summarize_run
+
+    rows = [{"phase": "warmup", "seconds": 4.0, "wall_seconds": 1.0, "success": False, "interventions": 0},
+            {"phase": "train", "seconds": 10.0, "wall_seconds": 20.0, "success": True, "interventions": 1},
+            {"phase": "train", "seconds": 6.0, "wall_seconds": 12.0, "success": False, "interventions": 0}]
+    eval_rows = [{"task": "ethernet", "method": "rlt", "setting": "critical", "train_episode": 2, "success": True,
+                  "steps": 200, "seconds": 4.0, "wall_seconds": 1.0}]
+    result = {"rows": rows, "eval_rows": eval_rows, "summary": {"robot_seconds": 116.0, "wall_seconds": 48.0}}
+    assert summarize_run(result)["robot_seconds_per_wall_second"] == pytest.approx(0.5)

@@ -561,6 +561,11 @@ def summarize_run(result: dict) -> dict:
         t = tr[tr["phase"] == "train"]
         out["train_success_rate"] = float(t["success"].mean()) if len(t) else math.nan
         out["train_interventions"] = int(t["interventions"].sum()) if len(t) else 0
-    if out.get("wall_seconds"):
-        out["robot_seconds_per_wall_second"] = out["robot_seconds"] / out["wall_seconds"]
+        # Online-RL speed as benchmarks/online_speed.py measures it: the training episodes'
+        # robot time over their wall time, the learner's in-episode updates included (not an
+        # async learner's catch-ups before evaluations and checkpoints, nor DAgger's fine-tuning
+        # rounds, which run between episodes). Not robot_seconds / wall_seconds: robot_seconds
+        # also counts the warmup stage's data, and wall_seconds the evaluation rounds.
+        if len(t) and t["wall_seconds"].sum() > 0:
+            out["robot_seconds_per_wall_second"] = float(t["seconds"].sum() / t["wall_seconds"].sum())
     return out
