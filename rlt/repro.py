@@ -46,11 +46,18 @@ def stage_graph(targets: list[str]) -> dict[str, set[str]]:
         return {s.addressing: {d.addressing for d in g.successors(s) if d in keep} for s in keep}
 
 
+# Among stages of equal chain length, these families go first, in this order: the RLT runs are
+# the paper's main result, so a pipeline cut short (or read while it runs) has them first. By
+# name alone the default pipeline ran all ablations and baselines before any RLT run.
+FIRST_AMONG_EQUALS = ("train_online",)
+
+
 def launch_priority(graph: dict[str, set[str]]) -> list[str]:
     """Stages in the order to prefer among ready ones: longest chain of dependents first (the
     critical path: a fine-tuning stage that eval_base, warmup and the RLT runs wait on goes before
-    a baseline that only evaluate waits on), then by name. With alphabetical order alone the
-    default pipeline ran the four Ethernet baselines before fine-tuning screw and zip tie."""
+    a baseline that only evaluate waits on), then FIRST_AMONG_EQUALS, then by name. With
+    alphabetical order alone the default pipeline ran the four Ethernet baselines before
+    fine-tuning screw and zip tie."""
     dependents: dict[str, set[str]] = {s: set() for s in graph}
     for s, deps in graph.items():
         for d in deps:
@@ -62,7 +69,11 @@ def launch_priority(graph: dict[str, set[str]]) -> list[str]:
             height[s] = 1 + max((h(d) for d in dependents[s]), default=0)
         return height[s]
 
-    return sorted(graph, key=lambda s: (-h(s), s))
+    def family_rank(s: str) -> int:
+        family = s.split("@")[0]
+        return FIRST_AMONG_EQUALS.index(family) if family in FIRST_AMONG_EQUALS else len(FIRST_AMONG_EQUALS)
+
+    return sorted(graph, key=lambda s: (-h(s), family_rank(s), s))
 
 
 def _log_name(stage: str) -> str:

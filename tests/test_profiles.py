@@ -58,3 +58,11 @@ def test_repro_launches_the_critical_path_first():
     assert order[0] == "demos" and order[-1] == "report"
     assert order.index("finetune@b") < order.index("finetune@a")  # b's chain (warmup, online) is longer
     assert order.index("warmup@b") < order.index("baselines@x")
+
+
+def test_repro_launches_rlt_runs_before_equally_deep_baselines_and_ablations():
+    from rlt.repro import launch_priority
+
+    graph = {"ablations@v-0": set(), "baselines@m-t-0": set(), "train_online@t-0": set(),
+             "evaluate": {"ablations@v-0", "baselines@m-t-0", "train_online@t-0"}}
+    assert launch_priority(graph) == ["train_online@t-0", "ablations@v-0", "baselines@m-t-0", "evaluate"]
