@@ -73,17 +73,21 @@ def main():
 
     from rlt.rl import agent as agent_mod
 
-    timing = {"n": 0, "s": 0.0, "cpu": 0.0, "flops": None, "on": False}
+    timing = {"n": 0, "s": 0.0, "cpu": 0.0, "flops": None, "critic_flops": None, "target_flops": None, "on": False}
     orig = agent_mod.RLTAgent.update
+
+    def count(fn, *a) -> int:
+        with FlopCounterMode(display=False) as fc:
+            fn(*a)
+        return fc.get_total_flops()
 
     def timed_update(self, batch):
         if timing["flops"] is None and self.num_critic_updates >= 10:
-            total = 0
-            for _ in range(2):  # one critic-only and one critic+actor update
-                with FlopCounterMode(display=False) as fc:
-                    orig(self, batch)
-                total += fc.get_total_flops()
-            timing["flops"] = total / 2
+            # one critic-only and one critic+actor update (in the initial burst, every mode)
+            timing["flops"] = sum(count(orig, self, batch) for _ in range(2)) / 2
+            # the split learner's critic process: a critic update, less a' on a prepared batch
+            timing["critic_flops"] = count(self.update_critic, batch)
+            timing["target_flops"] = count(self.target_action, batch["next_x"], batch["next_reference"])
         if not timing["on"]:  # the initial burst is not part of the online loop's timing
             return orig(self, batch)
         w, c = time.perf_counter(), time.thread_time()
@@ -130,7 +134,12 @@ def main():
               + (f"; rollout waited {res['learner']['waited_seconds']:.1f} s for it" if mode != "sync" else
                  f"; {wall - timing['s']:.1f} s rollout (env + render + VLA + RL token)"))
         if mode == "async_split":
-            a = res["learner"]["actor"]
+            a, c = res["learner"]["actor"], res["learner"]["critic"]
+            if timing["critic_flops"]:
+                per = timing["critic_flops"] - c["ready_batches"] / max(1, c["updates"]) * timing["target_flops"]
+                g = per * ups_cpu / 1e9
+                print(f"  critic process {per / 1e6:.0f} MFLOP/update, {g:.1f} GFLOP/s = {g / peak['cpu']:.0%} of the "
+                      f"plain fp32 matmul peak" + (f", {g / peak_bf16['cpu']:.0%} of the bf16 one" if peak_bf16 else ""))
             print(f"  (critic updates only, {res['learner']['critic']['ready_batches']} of them on batches the actor "
                   f"process prepared with a'; it also ran {a['updates']} actor updates in "
                   f"{a['update_seconds']:.1f} s, and prepared {a['ready_batches']} batches, beside the rollout)")
