@@ -88,7 +88,7 @@ def multi_tensor_adam(params, lr: float) -> torch.optim.Adam:
 
 def set_adam_kernel(opt: torch.optim.Adam, fused: bool) -> None:
     """Switch an Adam between the multi-tensor path (bit-identical to the loop) and torch's fused
-    CPU kernel: ~10 % cheaper per bf16 critic update, equal only to rounding. The async learner
+    CPU kernel: 6-14 % cheaper per bf16 critic update here, equal only up to rounding. The async learner
     processes use fused (their runs are timing-dependent anyway); the synchronous loop never does,
     so the same seed keeps giving the same result. The state (step, moments) is the same for both."""
     for g in opt.param_groups:

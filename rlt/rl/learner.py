@@ -326,8 +326,9 @@ class SharedWeights:
 
 class ReadyBatches:
     """A ring of `slots` critic batches in shared memory, filled by the split learner's actor
-    process with a' (`RLTAgent.target_action`) already computed, so that ~1/6 of a critic
-    update's work moves to the core the rollout leaves idle. One producer, one consumer:
+    process with a' (`RLTAgent.target_action`) already computed, so that the actor's forward pass
+    and the target noise (91 of a critic update's 671 MFLOP at the default sizes) move to the core
+    the rollout leaves idle. One producer, one consumer:
     `free` counts empty slots, `filled` ready ones; each side walks the ring in order. The
     critic takes a ready batch when there is one and samples its own otherwise, so neither
     process ever waits on the other here."""
