@@ -3,8 +3,8 @@
 - simulated robot seconds per wall second during online RL, for the synchronous loop (rollout
   with the frozen VLA + RL token + rendering, then the learner's UTD catch-up after every chunk),
   the async learner process (rlt/rl/learner.py: the two use the two cores) and the split learner
-  (critic updates in one process; actor updates, and a' for the critic's batches, in another
-  beside the rollout); for the async modes the wall time includes the learner's final catch-up,
+  (critic updates in one process; actor updates, and the TD targets of the critic's batches, in
+  another beside the rollout); for the async modes the wall time includes the learner's final catch-up,
 - learner critic updates per second (time inside agent.update only),
 - the learner's achieved GFLOP/s (torch FlopCounterMode per update x updates/s) as a fraction of
   the plain one-thread matmul peak measured in the same run (benchmarks/learner_speed.py), for
@@ -73,7 +73,7 @@ def main():
 
     from rlt.rl import agent as agent_mod
 
-    timing = {"n": 0, "s": 0.0, "cpu": 0.0, "flops": None, "critic_flops": None, "target_flops": None, "on": False}
+    timing = {"n": 0, "s": 0.0, "cpu": 0.0, "flops": None, "critic_flops": None, "td_target_flops": None, "on": False}
     orig = agent_mod.RLTAgent.update
 
     def count(fn, *a) -> int:
@@ -85,9 +85,9 @@ def main():
         if timing["flops"] is None and self.num_critic_updates >= 10:
             # one critic-only and one critic+actor update (in the initial burst, every mode)
             timing["flops"] = sum(count(orig, self, batch) for _ in range(2)) / 2
-            # the split learner's critic process: a critic update, less a' on a prepared batch
+            # the split learner's critic process: a critic update, less the TD target on a prepared batch
             timing["critic_flops"] = count(self.update_critic, batch)
-            timing["target_flops"] = count(self.target_action, batch["next_x"], batch["next_reference"])
+            timing["td_target_flops"] = count(self.td_target, batch)
         if not timing["on"]:  # the initial burst is not part of the online loop's timing
             return orig(self, batch)
         w, c = time.perf_counter(), time.thread_time()
@@ -136,12 +136,12 @@ def main():
         if mode == "async_split":
             a, c = res["learner"]["actor"], res["learner"]["critic"]
             if timing["critic_flops"]:
-                per = timing["critic_flops"] - c["ready_batches"] / max(1, c["updates"]) * timing["target_flops"]
+                per = timing["critic_flops"] - c["ready_batches"] / max(1, c["updates"]) * timing["td_target_flops"]
                 g = per * ups_cpu / 1e9
                 print(f"  critic process {per / 1e6:.0f} MFLOP/update, {g:.1f} GFLOP/s = {g / peak['cpu']:.0%} of the "
                       f"plain fp32 matmul peak" + (f", {g / peak_bf16['cpu']:.0%} of the bf16 one" if peak_bf16 else ""))
             print(f"  (critic updates only, {res['learner']['critic']['ready_batches']} of them on batches the actor "
-                  f"process prepared with a'; it also ran {a['updates']} actor updates in "
+                  f"process prepared with their TD targets; it also ran {a['updates']} actor updates in "
                   f"{a['update_seconds']:.1f} s, and prepared {a['ready_batches']} batches, beside the rollout)")
         elif timing["flops"]:  # counted in-process (the sync pass, or the initial burst's updates)
             print(f"  learner {timing['flops'] / 1e6:.0f} MFLOP/update, {gflops:.1f} GFLOP/s = "

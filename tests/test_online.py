@@ -360,11 +360,12 @@ def test_async_learner_error_reaches_the_rollout(mode):
     cls = AsyncLearner if mode == "async" else SplitLearner
     learner = cls(RLTAgent(cfg), buf, np.random.default_rng(0), cfg, max_lag=0)
     learner.start(None, initial_updates=3)
-    rows = buf.recent_transitions(1)
-    rows["reward"][:] = np.nan  # a diverged target: the learner's NaN check fires
+    rows = buf.recent_transitions(len(buf))
+    rows["reward"][:] = np.nan  # diverged targets: the learner's NaN check fires
     with pytest.raises(FloatingPointError, match="learner process.*critic loss"):
-        # the split critic may first use up to 4 batches its actor process prepared before the
-        # NaN arrived; each chunk owes it 5 more updates, so the second chunk surely meets it
+        # half the buffer is NaN now, so nearly every batch holds one; the split critic may first
+        # use up to 4 batches its actor process prepared before the NaN arrived, and each chunk
+        # owes it 5 more updates, so the second chunk surely meets one
         for _ in range(3):
             buf.append_transitions(rows)
             learner.after_chunk()

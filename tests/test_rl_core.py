@@ -451,10 +451,11 @@ def test_fused_adam_is_the_learner_processes_choice_and_does_not_travel_in_check
     assert all(float(st["step"]) == 5 for st in sync.critic_opt.state.values())
 
 
-def test_ready_batches_carry_the_target_action_and_give_the_same_critic_update():
-    """The split learner's ring: a prepared batch holds the sampled transitions plus a' from the
-    producer's actor, and a critic update on it equals one that samples the same batch and
-    draws a' itself from the same noise state. A full ring refuses, an empty one returns None."""
+def test_ready_batches_carry_the_td_target_and_give_the_same_critic_update():
+    """The split learner's ring: a prepared batch holds the sampled transitions plus the TD target
+    from the producer's actor and target critics, and a critic update on it equals one that samples
+    the same batch and computes the target itself from the same state. A full ring refuses, an
+    empty one returns None."""
     import multiprocessing as mp
 
     from rlt.rl.learner import ReadyBatches
@@ -462,19 +463,21 @@ def test_ready_batches_carry_the_target_action_and_give_the_same_critic_update()
     cfg = tiny_cfg(bf16_autocast=True)
     buf = filled_buffer(cfg)
     ring = ReadyBatches(mp.get_context("spawn"), cfg, slots=2)
-    assert ring.take() is None
+    reader = copy.copy(ring)  # the consumer process's copy: same slots and semaphores, own place
+    assert reader.take() is None
     producer, direct, consumer = RLTAgent(cfg), RLTAgent(cfg), RLTAgent(cfg)
     batches = [buf.sample(cfg.batch_size, np.random.default_rng(s)) for s in range(3)]
     it = iter(batches)
-    assert ring.put(producer, lambda: dict(next(it))) and ring.put(producer, lambda: dict(next(it)))
-    assert not ring.put(producer, lambda: dict(next(it)))  # full: nothing sampled
-    for b in batches[:2]:
-        views, release = ring.take()
-        for k in ReadyBatches.FIELDS[:-1]:
-            assert torch.equal(views[k], b[k].float()), k
-        consumer.update_critic(views)
-        release()
-        direct.update_critic(b)  # its update_gen is the producer's start state, as consumer never draws
+    assert ring.put(producer, lambda: dict(next(it)))
+    views, release = reader.take()
+    for k in ("x", "action"):
+        assert torch.equal(views[k], batches[0][k].float()), k
+    consumer.update_critic(views)  # the producer's target critics = the consumer's, before it steps
+    release()
+    direct.update_critic(batches[0])  # same start state and noise stream as the producer
     for a, b in zip(consumer.critic.parameters(), direct.critic.parameters()):
         assert torch.equal(a, b)
-    assert ring.put(producer, lambda: dict(batches[2]))  # released slots are free again
+    assert ring.put(producer, lambda: dict(next(it))) and ring.put(producer, lambda: dict(next(it)))
+    assert not ring.put(producer, lambda: dict(batches[0]))  # full: nothing sampled
+    reader.take()[1]()
+    assert ring.put(producer, lambda: dict(batches[0]))  # a released slot is free again

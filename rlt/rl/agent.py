@@ -183,12 +183,7 @@ class RLTAgent:
         return self.num_actor_updates < self.num_critic_updates // self.cfg.critic_updates_per_actor_update
 
     def _update_critic(self, b: dict[str, torch.Tensor]) -> dict[str, float]:
-        cfg = self.cfg
-        next_a = b["next_action"] if "next_action" in b else self.target_action(b["next_x"], b["next_reference"])
-        with torch.no_grad(), self._autocast():
-            tq1, tq2 = self.critic_target(b["next_x"], next_a)
-        bootstrap = b["discount"] * (1.0 - b["terminal"])  # gamma^n, 0 after termination
-        target = (b["reward"] + bootstrap * torch.min(tq1, tq2).float()).clamp(cfg.target_min, cfg.target_max)
+        target = b["td_target"] if "td_target" in b else self.td_target(b)
         with self._autocast():
             q1, q2 = self.critic(b["x"], b["action"])
         q1, q2 = q1.float(), q2.float()
@@ -198,12 +193,18 @@ class RLTAgent:
                 "critic/grad_norm": grad_norm.item()}
 
     @torch.no_grad()
-    def target_action(self, next_x: torch.Tensor, next_reference: torch.Tensor) -> torch.Tensor:
-        """a' of the TD target: the actor's sample at x' with TD3's clipped smoothing noise. A batch
-        may bring it precomputed as "next_action" (the split learner's actor process does that)."""
+    def td_target(self, b: dict[str, torch.Tensor]) -> torch.Tensor:
+        """The critics' regression target (B,): the chunk's in-chunk return plus gamma^n times the
+        smaller target critic at (x', a'), a' the actor's sample at x' with TD3's clipped smoothing
+        noise, clamped to [target_min, target_max]. A batch may bring it precomputed as
+        "td_target" (the split learner's actor process does that)."""
+        cfg = self.cfg
         with self._autocast():
-            return self.actor.sample(next_x, next_reference, self.update_gen,
-                                     noise_std=self.cfg.target_noise_std, noise_clip=self.cfg.target_noise_clip)
+            next_a = self.actor.sample(b["next_x"], b["next_reference"], self.update_gen,
+                                       noise_std=cfg.target_noise_std, noise_clip=cfg.target_noise_clip)
+            tq1, tq2 = self.critic_target(b["next_x"], next_a)
+        bootstrap = b["discount"] * (1.0 - b["terminal"])  # gamma^n, 0 after termination
+        return (b["reward"] + bootstrap * torch.min(tq1, tq2).float()).clamp(cfg.target_min, cfg.target_max)
 
     def _step(self, name: str, loss: torch.Tensor, net: nn.Module, opt) -> torch.Tensor:
         return guarded_step("RLTAgent", name, loss, net, opt, self.cfg.grad_clip, self.num_critic_updates)

@@ -14,9 +14,9 @@ total number of updates does not depend on the mode.
                   when, so runs are not bit-reproducible; checkpoints and evaluation rounds wait
                   for the learner to catch up first, so they see exactly the budgeted updates.
     SplitLearner  the learner itself on two processes (one core cannot run UTD 5 in real time
-                  here): critic updates in one; actor updates, and a' for the critic's batches, in
-                  another beside the rollout; weights and batches cross in shared memory. Same
-                  budget and checkpoints as AsyncLearner.
+                  here): critic updates in one; actor updates, and the TD targets of the critic's
+                  batches, in another beside the rollout; weights and batches cross in shared
+                  memory. Same budget and checkpoints as AsyncLearner.
 
 The rollout process's `RLTAgent` stays the actor that acts (its own `act_gen` stream); with the
 async learner its networks are refreshed from the learner, and at a checkpoint `sync_state()`
@@ -326,19 +326,18 @@ class SharedWeights:
 
 class ReadyBatches:
     """A ring of `slots` critic batches in shared memory, filled by the split learner's actor
-    process with a' (`RLTAgent.target_action`) already computed, so that the actor's forward pass
-    and the target noise (91 of a critic update's 671 MFLOP at the default sizes) move to the core
-    the rollout leaves idle. One producer, one consumer:
-    `free` counts empty slots, `filled` ready ones; each side walks the ring in order. The
-    critic takes a ready batch when there is one and samples its own otherwise, so neither
-    process ever waits on the other here."""
+    process with their TD targets already computed (`RLTAgent.td_target`: a' from its actor and
+    the target critics published by the critic process), so that this part of a critic update
+    (236 of its 671 MFLOP at the default sizes) moves to the core the rollout leaves idle. One
+    producer, one consumer: `free` counts empty slots, `filled` ready ones; each side walks the
+    ring in order. The critic takes a ready batch when there is one and computes its own
+    otherwise, so neither process ever waits on the other here, and the work balances itself."""
 
-    FIELDS = ("x", "action", "reward", "discount", "terminal", "next_x", "next_action")
+    FIELDS = ("x", "action", "td_target")
 
     def __init__(self, ctx, cfg: RLTConfig, slots: int = 4):
-        B, S, CD = cfg.batch_size, cfg.state_dim, (cfg.chunk, cfg.action_dim)
-        self.shapes = {"x": (B, S), "action": (B, *CD), "reward": (B,), "discount": (B,), "terminal": (B,),
-                       "next_x": (B, S), "next_action": (B, *CD)}
+        B = cfg.batch_size
+        self.shapes = {"x": (B, cfg.state_dim), "action": (B, cfg.chunk, cfg.action_dim), "td_target": (B,)}
         size = sum(int(np.prod(v)) for v in self.shapes.values())
         self.blocks = [ctx.RawArray("f", size) for _ in range(slots)]
         self.free, self.filled = ctx.Semaphore(slots), ctx.Semaphore(0)
@@ -357,7 +356,7 @@ class ReadyBatches:
         if not self.free.acquire(block=False):
             return False
         b = sample()
-        b["next_action"] = agent.target_action(b["next_x"], b["next_reference"])
+        b["td_target"] = agent.td_target(b)
         for k, v in self._views(self.pos).items():
             v.copy_(b[k])
         self.pos = (self.pos + 1) % len(self.blocks)
@@ -378,16 +377,17 @@ def _split_main(role: str, cfg_dict: dict, agent_state: bytes, buffer_state: byt
                 learning: dict, shared: dict, threads: int, inbox, outbox) -> None:
     """One of the split learner's two processes. role "critic": critic updates within the UTD
     budget, on a ready batch when the actor process has one (else its own sample, with a' from
-    the newest actor weights); each time the actor is owed an update it publishes Q_1 and
-    releases the `actor_due` semaphore. role "actor": one actor update per release, against the
-    newest Q_1, and in between ready batches for the critic. Both mirror the replay buffer from
+    the newest actor weights); each time the actor is owed an update it publishes Q_1 and the
+    target critics and releases the `actor_due` semaphore. role "actor": one actor update per
+    release, against the newest Q_1, and in between ready batches for the critic (TD targets from
+    the newest published target critics). Both mirror the replay buffer from
     their inbox and sample their own batches."""
     try:
         cfg, agent, buf, rng = _process_setup(cfg_dict, agent_state, buffer_state, rng_state, threads)
         if role == "actor":  # its own noise stream (the critic process keeps the checkpointed one)
             agent.update_gen.manual_seed(int(rng.integers(2**62)))
         counts, due, ready = shared["counts"], shared["actor_due"], shared["ready"]
-        seen = {"actor": shared["actor"].version.value, "q1": shared["q1"].version.value}
+        seen = {k: shared[k].version.value for k in ("actor", "q1", "critic_target")}
         stats = {"updates": 0, "update_seconds": 0.0, "update_cpu_seconds": 0.0, "ready_batches": 0}
         sample = lambda: buf.sample(cfg.batch_size, rng)  # noqa: E731
         outbox.put(("started", role))
@@ -407,6 +407,7 @@ def _split_main(role: str, cfg_dict: dict, agent_state: bytes, buffer_state: byt
                 continue
             if role == "actor" and not due.acquire(block=False):
                 # no actor update owed: prepare a critic batch, or wait briefly for one
+                seen["critic_target"] = shared["critic_target"].read(agent.critic_target, seen["critic_target"])
                 if ready.put(agent, sample):
                     stats["ready_batches"] += 1
                     continue
@@ -425,6 +426,7 @@ def _split_main(role: str, cfg_dict: dict, agent_state: bytes, buffer_state: byt
                 counts[0] = agent.num_critic_updates
                 if agent.actor_update_due():
                     shared["q1"].write(agent.critic.q1)
+                    shared["critic_target"].write(agent.critic_target)
                     agent.num_actor_updates += 1  # owed from here on; the actor process runs it
                     due.release()
             else:
@@ -444,12 +446,12 @@ class SplitLearner:
     core. A critic process runs the critic updates (with their Polyak steps) within the UTD
     budget; an actor process runs one actor update per `critic_updates_per_actor_update` of
     them, against the Q_1 weights the critic published at that point, and between them fills
-    `ReadyBatches`: critic batches with a' already computed (the rollout leaves that core idle
-    about half the time, and the critic is the bottleneck). The rollout process acts with the
-    newest actor weights, as with `async`. Each side sees the other's newest weights rather than
-    the ones of the same step (a' may come from an actor an update or two old, and a ready batch
-    may predate the last few transitions; the actor update uses its own batch), so runs are not
-    bit-reproducible; the budget is exact, and checkpoints gather both processes' state after
+    `ReadyBatches`: critic batches with their TD targets already computed (the rollout leaves
+    that core idle much of the time, and the critic is the bottleneck). The rollout process acts
+    with the newest actor weights, as with `async`. Each side sees the other's newest weights
+    rather than the ones of the same step (a' may come from an actor an update or two old, a
+    prepared target from target critics a few Polyak steps old, and a ready batch may predate the
+    last few transitions; the actor update uses its own batch), so runs are not bit-reproducible; the budget is exact, and checkpoints gather both processes' state after
     they have caught up. Both learner processes run fused Adam (`set_adam_kernel`)."""
 
     def __init__(self, agent: RLTAgent, buf: ChunkReplayBuffer, rng: np.random.Generator, cfg: RLTConfig,
@@ -469,10 +471,12 @@ class SplitLearner:
         self.learning = learning
         ctx = mp.get_context("spawn")
         self.shared = {"actor": SharedWeights(ctx, self.agent.actor), "q1": SharedWeights(ctx, self.agent.critic.q1),
+                       "critic_target": SharedWeights(ctx, self.agent.critic_target),
                        "counts": ctx.RawArray("q", [self.agent.num_critic_updates, self.agent.num_actor_updates]),
                        "actor_due": ctx.Semaphore(0), "ready": ReadyBatches(ctx, self.cfg)}
         self.shared["actor"].write(self.agent.actor)
         self.shared["q1"].write(self.agent.critic.q1)
+        self.shared["critic_target"].write(self.agent.critic_target)
         self.seen = self.shared["actor"].version.value
         self.outbox = ctx.Queue()
         agent_state, buffer_state = _to_bytes(self.agent.state_dict()), _to_bytes(self.buf.state_dict())
