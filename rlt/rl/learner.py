@@ -380,8 +380,8 @@ def _split_main(role: str, cfg_dict: dict, agent_state: bytes, buffer_state: byt
     the newest actor weights); each time the actor is owed an update it publishes Q_1 and the
     target critics and releases the `actor_due` semaphore. role "actor": one actor update per
     release, against the newest Q_1, and in between ready batches for the critic (TD targets from
-    the newest published target critics). Both mirror the replay buffer from
-    their inbox and sample their own batches."""
+    the newest published target critics). Both mirror the replay buffer from their inbox and
+    sample their own batches."""
     try:
         cfg, agent, buf, rng = _process_setup(cfg_dict, agent_state, buffer_state, rng_state, threads)
         if role == "actor":  # its own noise stream (the critic process keeps the checkpointed one)
