@@ -333,8 +333,6 @@ class ReadyBatches:
     ring in order. The critic takes a ready batch when there is one and computes its own
     otherwise, so neither process ever waits on the other here, and the work balances itself."""
 
-    FIELDS = ("x", "action", "td_target")
-
     def __init__(self, ctx, cfg: RLTConfig, slots: int = 4):
         B = cfg.batch_size
         self.shapes = {"x": (B, cfg.state_dim), "action": (B, cfg.chunk, cfg.action_dim), "td_target": (B,)}
