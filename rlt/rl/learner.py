@@ -180,7 +180,28 @@ def _learner_main(cfg_dict: dict, agent_state: dict, buffer_state: dict, rng_sta
         outbox.put(("error", type(e).__name__, f"{e}\n{traceback.format_exc()}"))
 
 
-class AsyncLearner:
+class _OutOfProcessLearner:
+    """The rollout process's side of a learner in other processes (AsyncLearner, SplitLearner):
+    after every chunk ship the new transitions, take what the learner sent, and wait only if it
+    lags more than `max_lag` updates; before evaluations and checkpoints wait until it has done
+    every budgeted update. Both waits are timed (`waited`, `caught_up`). Subclasses provide
+    `_ship`, `_drain` (read the learner's messages without blocking) and `_wait(max_lag, final)`."""
+
+    def after_chunk(self) -> None:
+        self._ship()
+        self._drain()
+        t0 = time.perf_counter()
+        self._wait(self.max_lag)
+        self.waited += time.perf_counter() - t0
+
+    def catch_up(self) -> None:
+        t0 = time.perf_counter()
+        self._ship()
+        self._wait(0, final=True)
+        self.caught_up += time.perf_counter() - t0
+
+
+class AsyncLearner(_OutOfProcessLearner):
     """A learner process fed by the rollout process (see the module docstring)."""
 
     def __init__(self, agent: RLTAgent, buf: ChunkReplayBuffer, rng: np.random.Generator, cfg: RLTConfig,
@@ -240,25 +261,15 @@ class AsyncLearner:
             self.inbox.put(("transitions", self.buf.recent_transitions(k)))
             self.sent = self.buf.num_added
 
-    def after_chunk(self) -> None:
-        """Ship new transitions, take the newest weights, wait only if the learner lags too far."""
-        self._ship()
+    def _drain(self) -> None:
+        """Take the newest weights the learner has sent."""
         while (msg := self._get(block=False)) is not None:
             if msg[0] == "weights":
                 self._apply(msg)
-        t0 = time.perf_counter()
-        self._wait(self.max_lag)
-        self.waited += time.perf_counter() - t0
 
-    def catch_up(self) -> None:
-        """Wait until every budgeted update is done (before evaluations and checkpoints)."""
-        t0 = time.perf_counter()
-        self._ship()
-        self._wait(0)
-        self.caught_up += time.perf_counter() - t0
-
-    def _wait(self, max_lag: int) -> None:
-        """Take weight messages until the learner is at most `max_lag` updates behind."""
+    def _wait(self, max_lag: int, final: bool = False) -> None:
+        """Take weight messages until the learner is at most `max_lag` updates behind (`final`
+        adds nothing here: one process runs both updates)."""
         while self._lag() > max_lag:
             msg = self._get(block=True)
             if msg[0] == "weights":
@@ -439,7 +450,7 @@ def _split_main(role: str, cfg_dict: dict, agent_state: bytes, buffer_state: byt
         outbox.put(("error", type(e).__name__, f"{role} process: {e}\n{traceback.format_exc()}"))
 
 
-class SplitLearner:
+class SplitLearner(_OutOfProcessLearner):
     """`learner: async_split`: the learner on two processes, so that it can use more than one
     core. A critic process runs the critic updates (with their Polyak steps) within the UTD
     budget; an actor process runs one actor update per `critic_updates_per_actor_update` of
@@ -516,27 +527,17 @@ class SplitLearner:
                 inbox.put(("transitions", rows))
             self.sent = self.buf.num_added
 
-    def _wait(self, max_lag: int, actor_too: bool = False) -> None:
-        """Until the critic is at most `max_lag` updates behind (and, with actor_too, the actor
-        has run every update the critic owed it)."""
+    def _drain(self) -> None:
+        self._get(block=False)  # raises a process's error (weights come through shared memory)
+
+    def _wait(self, max_lag: int, final: bool = False) -> None:
+        """Until the critic is at most `max_lag` updates behind (and, if final, the actor has run
+        every update the critic owed it)."""
         counts = self.shared["counts"]
-        while self._lag() > max_lag or (actor_too and counts[1] < counts[0] // self.cfg.critic_updates_per_actor_update):
+        while self._lag() > max_lag or (final and counts[1] < counts[0] // self.cfg.critic_updates_per_actor_update):
             self._get(block=False)  # raises a process's error
             time.sleep(0.001)
         self._refresh()
-
-    def after_chunk(self) -> None:
-        self._ship()
-        self._get(block=False)
-        t0 = time.perf_counter()
-        self._wait(self.max_lag)
-        self.waited += time.perf_counter() - t0
-
-    def catch_up(self) -> None:
-        t0 = time.perf_counter()
-        self._ship()
-        self._wait(0, actor_too=True)
-        self.caught_up += time.perf_counter() - t0
 
     def sync_state(self) -> None:
         """The critic process's agent (critic, targets, critic optimizer, counters, batch sampler)
