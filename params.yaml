@@ -38,6 +38,10 @@ finetune_vla:  # rlt.vla.recipes.FinetuneConfig (per task; Alg. 1 lines 1-3)
     lr: 0.0001
     rl_token_lr: 0.0003
     alpha: 1.0  # weight of L_vla (0 = VLA frozen, only the RL token trains)
+    # Not set here (TrainConfig defaults): finetune_backbone (true) and rl_token_batch_size (0 = all).
+    # finetune_backbone: false trains the expert alone on cached backbone embeddings and
+    # rl_token_batch_size: 8 computes L_ro on 8 frames per batch: 257 s per task instead of ~670 s,
+    # but the base fell to ethernet 0.16 and charger 0.02 critical success (50 eval_base episodes).
     seed: 0
     log_every: 50
     progress: true

@@ -162,6 +162,26 @@ def test_alpha_zero_leaves_vla_unchanged():
     assert any(not torch.equal(before[k], v) for k, v in vla.state_dict().items())
 
 
+def test_frozen_backbone_finetunes_the_expert_alone_on_cached_embeddings():
+    rng = np.random.default_rng(0)
+    ds = ChunkDataset([episode(rng), episode(rng, T=9)])
+    vla = tiny_vla()
+    before = {k: v.clone() for k, v in vla.state_dict().items()}
+    tok = RLToken(RLTokenConfig.for_vla(vla.config, width=32, token_dim=16, n_heads=2, enc_layers=1, dec_layers=1))
+    from rlt.vla.train import _embed_all
+    z = _embed_all(vla, ds)
+    b = collate_chunks([ds[i] for i in (3, 15)])
+    assert torch.allclose(z[[3, 15]], vla.embed(b), atol=1e-5)  # the cache is the per-step forward pass
+    finetune_with_rl_token(vla, tok, ds, quiet(steps=3, batch_size=4, finetune_backbone=False,
+                                               rl_token_batch_size=2))
+    after = vla.state_dict()
+    assert all(torch.equal(before[k], after[k]) for k in before if k.startswith("backbone."))
+    assert any(not torch.equal(before[k], after[k]) for k in before if k.startswith("expert."))
+    assert all(p.requires_grad for p in vla.parameters())  # restored
+    with pytest.raises(ValueError, match="rl_token_batch_size"):
+        TrainConfig(batch_size=4, rl_token_batch_size=5)
+
+
 def test_policy_replans_every_prefix():
     vla = tiny_vla()
     obs = {c: np.zeros((32, 32, 3), np.uint8) for c in CAMERAS}

@@ -36,6 +36,12 @@ class TrainConfig:
     min_lr_ratio: float = 0.1  # cosine decays to min_lr_ratio * peak lr at the last step
     grad_clip: float = 1.0  # max grad norm, applied per module (VLA and RL token separately); 0 = off
     alpha: float = 1.0  # finetune only: weight of L_vla; 0 freezes the VLA (no VLA gradients at all)
+    # finetune only: False trains the action expert alone on a frozen backbone, whose embeddings z
+    # are then computed once per frame and cached (a step costs the expert and the RL token only)
+    finetune_backbone: bool = True
+    # finetune only: frames of each batch that L_ro is computed on (0 = all); the RL token is about
+    # as costly per frame as the backbone, and its loss never reaches the VLA
+    rl_token_batch_size: int = 0
     flow_samples: int = 1  # (noise, t) draws per frame per backbone pass (see VLA.vla_loss)
     seed: int = 0  # seeds data order and all training noise
     log_every: int = 50  # history row every this many steps (and at the last step)
@@ -53,11 +59,16 @@ class TrainConfig:
             v = getattr(self, name)
             if not lo <= v < hi:
                 raise ValueError(f"TrainConfig.{name} must be in [{lo}, {hi}), got {v!r}")
+        if not (isinstance(self.rl_token_batch_size, int) and 0 <= self.rl_token_batch_size <= self.batch_size):
+            raise ValueError(f"TrainConfig.rl_token_batch_size must be an int in [0, batch_size={self.batch_size}], "
+                             f"got {self.rl_token_batch_size!r}")
         for name in ("weight_decay", "grad_clip", "alpha"):
             if getattr(self, name) < 0:
                 raise ValueError(f"TrainConfig.{name} must be >= 0, got {getattr(self, name)!r}")
         if not isinstance(self.seed, int):
             raise ValueError(f"TrainConfig.seed must be an int, got {self.seed!r}")
+        if not isinstance(self.finetune_backbone, bool):
+            raise ValueError(f"TrainConfig.finetune_backbone must be a bool, got {self.finetune_backbone!r}")
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "TrainConfig":
@@ -81,16 +92,28 @@ def _param_groups(module: torch.nn.Module, lr: float, weight_decay: float) -> li
             {"params": [p for p in params if id(p) not in ids], "weight_decay": 0.0, "peak_lr": lr}]
 
 
-def _batches(dataset: ChunkDataset, cfg: TrainConfig, device) -> Iterator[dict[str, Any]]:
-    """`cfg.steps` batches; sampling without replacement within each pass over the data."""
+def _batches(dataset: ChunkDataset, cfg: TrainConfig, device) -> Iterator[tuple[torch.Tensor, dict[str, Any]]]:
+    """`cfg.steps` (frame indices, batch) pairs; sampling without replacement within each pass over the data."""
     gen = torch.Generator().manual_seed(cfg.seed)
     order = torch.empty(0, dtype=torch.long)
     need = cfg.steps * cfg.batch_size
     while len(order) < need:
         order = torch.cat([order, torch.randperm(len(dataset), generator=gen)])
     for s in range(cfg.steps):
-        b = collate_chunks([dataset[int(i)] for i in order[s * cfg.batch_size : (s + 1) * cfg.batch_size]])
-        yield {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in b.items()}
+        idx = order[s * cfg.batch_size : (s + 1) * cfg.batch_size]
+        b = collate_chunks([dataset[int(i)] for i in idx])
+        yield idx, {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in b.items()}
+
+
+@torch.no_grad()
+def _embed_all(vla: VLA, dataset: ChunkDataset, chunk: int = 64) -> torch.Tensor:
+    """z of every frame of `dataset` (N, M, d), in eval mode: the cache of a frozen backbone."""
+    was = vla.training
+    vla.eval()
+    zs = [vla.embed(collate_chunks([dataset[i] for i in range(s, min(s + chunk, len(dataset)))]))
+          for s in range(0, len(dataset), chunk)]
+    vla.train(was)
+    return torch.cat(zs)
 
 
 def _clip(module: torch.nn.Module, max_norm: float) -> float:
@@ -138,7 +161,7 @@ def pretrain(vla: VLA, dataset: ChunkDataset, cfg: TrainConfig, fit_normalizatio
         f = lr_factor(step, cfg)
         for g in opt.param_groups:
             g["lr"] = g["peak_lr"] * f
-        loss = vla.vla_loss(next(batches), flow_samples=cfg.flow_samples)
+        loss = vla.vla_loss(next(batches)[1], flow_samples=cfg.flow_samples)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         gn = _clip(vla, cfg.grad_clip)
@@ -150,22 +173,24 @@ def pretrain(vla: VLA, dataset: ChunkDataset, cfg: TrainConfig, fit_normalizatio
 def finetune_with_rl_token(vla: VLA, rl_token: RLToken, dataset: ChunkDataset, cfg: TrainConfig) -> dict[str, list]:
     """Alg. 1 lines 2-3: minimize L_ro(phi) + alpha * L_vla(theta_vla) on one task's demos.
 
-    L_ro never reaches the VLA (z is detached for it). With alpha = 0 the VLA is frozen: it runs
-    under no_grad in eval mode and gets no optimizer. The VLA's normalization is kept as pretrained.
+    L_ro never reaches the VLA (z is detached for it). With alpha = 0 the VLA is frozen: it gets no
+    optimizer. With `cfg.finetune_backbone` False only the action expert trains. Whenever the
+    backbone is frozen, z is computed once per frame (eval mode) and cached: the same values a
+    per-step forward pass would give. The VLA's normalization is kept as pretrained.
     Returns history {"step", "lr", "loss", "loss_ro", "loss_vla"}.
     """
     set_seed(cfg.seed)
     frozen = cfg.alpha == 0
+    backbone_frozen = frozen or not cfg.finetune_backbone
+    req = [p.requires_grad for p in vla.parameters()]
+    if backbone_frozen:
+        (vla if frozen else vla.backbone).requires_grad_(False)
     groups = _param_groups(rl_token, cfg.rl_token_lr, cfg.weight_decay)
     if not frozen:
-        groups += _param_groups(vla, cfg.lr, cfg.weight_decay)
+        groups += _param_groups(vla, cfg.lr, cfg.weight_decay)  # only parameters that require grad
     opt = torch.optim.AdamW(groups, lr=cfg.rl_token_lr)
-    req = [p.requires_grad for p in vla.parameters()]
-    if frozen:
-        vla.requires_grad_(False)
-        vla.eval()
-    else:
-        vla.train()
+    vla.train(not frozen)
+    z_cache = _embed_all(vla, dataset) if backbone_frozen else None
     rl_token.train()
     log = _Logger(cfg, ("loss", "loss_ro", "loss_vla"))
     bar = tqdm(range(cfg.steps), desc=f"finetune VLA + RL token (alpha={cfg.alpha})", disable=not cfg.progress)
@@ -175,10 +200,9 @@ def finetune_with_rl_token(vla: VLA, rl_token: RLToken, dataset: ChunkDataset, c
             f = lr_factor(step, cfg)
             for g in opt.param_groups:
                 g["lr"] = g["peak_lr"] * f
-            batch = next(batches)
-            with torch.set_grad_enabled(not frozen):
-                z = vla.embed(batch)
-            loss_ro = rl_token.loss(rl_token_inputs(vla, z, rl_token.config))
+            idx, batch = next(batches)
+            z = z_cache[idx] if z_cache is not None else vla.embed(batch)
+            loss_ro = rl_token.loss(rl_token_inputs(vla, z[: cfg.rl_token_batch_size or None], rl_token.config))
             loss_vla = vla.vla_loss(batch, z=z, flow_samples=cfg.flow_samples) if not frozen else torch.zeros(())
             loss = loss_ro + cfg.alpha * loss_vla
             opt.zero_grad(set_to_none=True)
