@@ -72,7 +72,7 @@ class Graspable:
 class BimanualEnv(gym.Env):
     """Base class: scene, control, cameras, grasp welds. Tasks fill in the abstract hooks."""
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": scene.CONTROL_HZ}
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": scene.CONTROL_HZ}
 
     # --- task hooks -------------------------------------------------------------------
     task_name: str = "base"
@@ -102,9 +102,14 @@ class BimanualEnv(gym.Env):
         return {}
 
     # --- construction -------------------------------------------------------------------
-    def __init__(self, setting: str = "critical", config: EnvConfig | None = None, **overrides):
+    def __init__(self, setting: str = "critical", config: EnvConfig | None = None, render_mode: str | None = None,
+                 **overrides):
         if setting not in SETTINGS:
             raise ValueError(f"setting must be one of {SETTINGS}, got {setting!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        self.render_mode = render_mode
+        self._viewer = None
         self.config = config or EnvConfig(**overrides)
         self.setting = setting
         self.model = mujoco.MjModel.from_xml_string(
@@ -163,6 +168,8 @@ class BimanualEnv(gym.Env):
         self._sync_targets_to_hands()
         self.step_count = 0
         self.critical_latched = self.in_critical_phase()
+        if self.render_mode == "human":
+            self.render()
         return self._observation(), self._info()
 
     def step(self, action):
@@ -179,12 +186,17 @@ class BimanualEnv(gym.Env):
             raise FloatingPointError(f"{self.task_name}: simulation state became non-finite at step {self.step_count}")
         truncated = (not success and not failure) and self.step_count >= self.time_limit_steps
         reward = 1.0 if success else 0.0
+        if self.render_mode == "human":
+            self.render()
         return self._observation(), reward, success or failure, truncated, self._info(success, failure)
 
     def close(self):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None
 
     # --- control --------------------------------------------------------------------------
     def _check_action(self, action) -> np.ndarray:
@@ -339,7 +351,17 @@ class BimanualEnv(gym.Env):
         return frames
 
     def render(self):
-        return self.render_cameras()["base"]
+        """Gymnasium render: "rgb_array" gives the three cameras side by side (H x 3W x 3, uint8);
+        "human" opens (once) and refreshes MuJoCo's passive viewer, which needs a display."""
+        if self.render_mode == "human":
+            if self._viewer is None:
+                import mujoco.viewer
+
+                self._viewer = mujoco.viewer.launch_passive(self.model, self.data)
+            self._viewer.sync()
+            return None
+        frames = self.render_cameras()
+        return np.concatenate([frames[c] for c in CAMERAS], axis=1)
 
     def _observation(self) -> dict[str, np.ndarray]:
         obs = {"proprio": self.proprio()}
