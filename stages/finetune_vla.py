@@ -15,7 +15,7 @@ import click
 
 from _common import load_params, require_files, write_history_csv, write_json
 from rlt.envs.registry import TASKS
-from rlt.vla.recipes import FinetuneConfig, run_finetune
+from rlt.rl_token.finetune import FinetuneConfig, run_finetune
 
 
 @click.command()

@@ -24,7 +24,7 @@ from rlt.eval.vla_eval import SETTING_SEED_BASE, EvalBaseConfig, RenderOnReplan
 from rlt.rl.agent import RLTAgent
 from rlt.rl.config import RLTConfig
 from rlt.rl.online import TrainOnlineConfig, load_checkpoint, make_rollout
-from rlt.vla.checkpoint import load_vla_and_rl_token
+from rlt.rl_token.checkpoint import load_vla_and_rl_token
 from rlt.vla.policy import VLAPolicy
 
 FRAME_EVERY = 2  # 50 Hz control -> 25 fps GIF

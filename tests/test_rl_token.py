@@ -7,10 +7,12 @@ import pytest
 import torch
 
 from rlt.rl_token.model import RLToken, RLTokenConfig, rl_state_token, rl_token_inputs
-from rlt.vla.checkpoint import CheckpointMismatchError, load_rl_token, load_vla_and_rl_token, save_rl_token, save_vla
+from rlt.rl_token.checkpoint import CheckpointMismatchError, load_rl_token, load_vla_and_rl_token, save_rl_token
+from rlt.rl_token.train import evaluate_rl_token, finetune_with_rl_token
+from rlt.vla.checkpoint import save_vla
 from rlt.vla.dataset import ChunkDataset
 from rlt.vla.model import VLA, VLAConfig
-from rlt.vla.train import TrainConfig, evaluate_rl_token, finetune_with_rl_token
+from rlt.vla.train import TrainConfig
 
 torch.set_num_threads(1)
 
@@ -120,3 +122,18 @@ def test_config_errors_name_the_field():
     bad = RLTokenConfig(input_dim=32, num_tokens=5)
     with pytest.raises(ValueError, match="num_tokens"):
         rl_token_inputs(vla, torch.randn(1, vla.num_tokens, 32), bad)
+
+
+def test_old_import_paths_forward_with_a_deprecation_warning():
+    """rlt.vla.{checkpoint,recipes} forward the names that moved here until every caller moves."""
+    import rlt.rl_token.checkpoint as new_ckpt
+    import rlt.rl_token.finetune as new_ft
+    import rlt.vla.checkpoint as old_ckpt
+    import rlt.vla.recipes as old_recipes
+
+    with pytest.warns(DeprecationWarning, match="rlt.rl_token.checkpoint.load_vla_and_rl_token"):
+        assert old_ckpt.load_vla_and_rl_token is new_ckpt.load_vla_and_rl_token
+    with pytest.warns(DeprecationWarning, match="rlt.rl_token.finetune.FinetuneConfig"):
+        assert old_recipes.FinetuneConfig is new_ft.FinetuneConfig
+    with pytest.raises(AttributeError):
+        old_ckpt.no_such_name

@@ -7,11 +7,12 @@ import pytest
 import torch
 
 from rlt.rl_token.model import RLToken, RLTokenConfig
+from rlt.rl_token.train import finetune_with_rl_token
 from rlt.vla.checkpoint import load_vla, save_vla, vla_hash
 from rlt.vla.dataset import ChunkDataset, collate_chunks
 from rlt.vla.model import ACTION_DIM, CAMERAS, PROPRIO_DIM, VLA, VLAConfig
 from rlt.vla.policy import VLAPolicy
-from rlt.vla.train import TrainConfig, finetune_with_rl_token, lr_factor, pretrain
+from rlt.vla.train import TrainConfig, lr_factor, pretrain
 
 torch.set_num_threads(1)
 
@@ -168,8 +169,8 @@ def test_frozen_backbone_finetunes_the_expert_alone_on_cached_embeddings():
     vla = tiny_vla()
     before = {k: v.clone() for k, v in vla.state_dict().items()}
     tok = RLToken(RLTokenConfig.for_vla(vla.config, width=32, token_dim=16, n_heads=2, enc_layers=1, dec_layers=1))
-    from rlt.vla.train import _embed_all
-    z = _embed_all(vla, ds)
+    from rlt.vla.train import embed_all
+    z = embed_all(vla, ds)
     b = collate_chunks([ds[i] for i in (3, 15)])
     assert torch.allclose(z[[3, 15]], vla.embed(b), atol=1e-5)  # the cache is the per-step forward pass
     finetune_with_rl_token(vla, tok, ds, quiet(steps=3, batch_size=4, finetune_backbone=False,
@@ -211,3 +212,18 @@ def test_flow_samples_repeat_each_frame_with_its_own_draws():
     torch.testing.assert_close(k2, flat)
     with pytest.raises(ValueError, match="flow_samples"):
         TrainConfig(flow_samples=0)
+
+
+def test_vla_package_imports_nothing_above_it():
+    """Layering (STYLE.md): rlt.vla sits below the RL token, the RL loop, baselines, eval and report."""
+    import subprocess
+    import sys
+
+    code = ("import sys, rlt; before = set(sys.modules)\n"
+            "import rlt.vla, rlt.vla.model, rlt.vla.dataset, rlt.vla.demos, rlt.vla.policy, rlt.vla.train, "
+            "rlt.vla.checkpoint, rlt.vla.recipes\n"
+            "print(' '.join(sorted(m for m in set(sys.modules) - before if m.startswith('rlt.'))))")
+    loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    above = ("rlt.rl_token", "rlt.rl", "rlt.baselines", "rlt.eval", "rlt.report", "rlt.vision", "rlt.runs", "rlt.grid")
+    assert "rlt.vla.train" in loaded
+    assert [m for m in loaded if m.split(".")[:2] in [a.split(".") for a in above]] == []

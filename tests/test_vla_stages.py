@@ -11,7 +11,8 @@ import pytest
 import yaml
 from click.testing import CliRunner
 
-from rlt.vla.checkpoint import CheckpointMismatchError, load_rl_token, load_vla, load_vla_and_rl_token
+from rlt.rl_token.checkpoint import CheckpointMismatchError, load_rl_token, load_vla_and_rl_token
+from rlt.vla.checkpoint import load_vla
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "stages"))

@@ -1,7 +1,8 @@
 """The small stand-in VLA (backbone + flow-matching action expert), its data, policy and training.
 
-Training loops live in `rlt.vla.train` and checkpoints in `rlt.vla.checkpoint` (import them
-directly; they also use `rlt.rl_token`).
+Its training loop lives in `rlt.vla.train` and its checkpoints in `rlt.vla.checkpoint` (import
+them directly). This package imports nothing above it in the data flow: fine-tuning with the RL
+token and the RL token's checkpoints are `rlt.rl_token.{train,finetune,checkpoint}`.
 """
 
 from rlt.vla.dataset import ChunkDataset, collate_chunks, normalization_stats

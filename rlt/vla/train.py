@@ -1,10 +1,12 @@
-"""Training loops for the VLA and the RL token (Alg. 1, lines 1-3), as library functions.
+"""The VLA's training loop and its building blocks, as library functions.
 
-    pretrain(vla, dataset, cfg)                         multi-task L_vla (all tasks' demos)
-    finetune_with_rl_token(vla, rl_token, dataset, cfg) min_phi,theta L_ro(phi) + alpha * L_vla(theta)
+    pretrain(vla, dataset, cfg)    multi-task L_vla (all tasks' demos)
 
-Both are deterministic given `cfg.seed` and the initial weights (data order, flow noise, flow time
-and context dropout all come from seeded generators). The learning-rate schedule (linear warmup,
+Fine-tuning with the RL token (Alg. 1 lines 2-3) is `rlt.rl_token.train.finetune_with_rl_token`,
+built from the same blocks (`batches`, `param_groups`, `lr_factor`, `clip_grad`, `HistoryLogger`,
+`embed_all`), so both loops share one sampler and one lr schedule. Both are deterministic given
+`cfg.seed` and the initial weights (data order, flow noise, flow time and context dropout all come
+from seeded generators). The learning-rate schedule (linear warmup,
 then cosine to `min_lr_ratio * lr`) is sized to exactly `cfg.steps`: the last step runs at the
 minimum lr (a peer's RL token was under-trained by a schedule sized for more steps than were run).
 """
@@ -19,7 +21,6 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from rlt.rl_token.model import RLToken, rl_token_inputs
 from rlt.utils import config_from_dict, set_seed
 from rlt.vla.dataset import ChunkDataset, collate_chunks, normalization_stats
 from rlt.vla.model import VLA
@@ -84,7 +85,9 @@ def lr_factor(step: int, cfg: TrainConfig) -> float:
     return cfg.min_lr_ratio + (1.0 - cfg.min_lr_ratio) * 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
 
 
-def _param_groups(module: torch.nn.Module, lr: float, weight_decay: float) -> list[dict]:
+def param_groups(module: torch.nn.Module, lr: float, weight_decay: float) -> list[dict]:
+    """AdamW groups of `module`'s trainable parameters: decay on Linear/Conv weights only;
+    each group records its `peak_lr` for the schedule."""
     params = [p for p in module.parameters() if p.requires_grad]
     ids = {id(m.weight) for m in module.modules() if isinstance(m, (torch.nn.Linear, torch.nn.Conv2d))}
     decay = [p for p in params if id(p) in ids]
@@ -92,7 +95,7 @@ def _param_groups(module: torch.nn.Module, lr: float, weight_decay: float) -> li
             {"params": [p for p in params if id(p) not in ids], "weight_decay": 0.0, "peak_lr": lr}]
 
 
-def _batches(dataset: ChunkDataset, cfg: TrainConfig, device) -> Iterator[tuple[torch.Tensor, dict[str, Any]]]:
+def batches(dataset: ChunkDataset, cfg: TrainConfig, device) -> Iterator[tuple[torch.Tensor, dict[str, Any]]]:
     """`cfg.steps` (frame indices, batch) pairs; sampling without replacement within each pass over the data."""
     gen = torch.Generator().manual_seed(cfg.seed)
     order = torch.empty(0, dtype=torch.long)
@@ -106,7 +109,7 @@ def _batches(dataset: ChunkDataset, cfg: TrainConfig, device) -> Iterator[tuple[
 
 
 @torch.no_grad()
-def _embed_all(vla: VLA, dataset: ChunkDataset, chunk: int = 64) -> torch.Tensor:
+def embed_all(vla: VLA, dataset: ChunkDataset, chunk: int = 64) -> torch.Tensor:
     """z of every frame of `dataset` (N, M, d), in eval mode: the cache of a frozen backbone."""
     was = vla.training
     vla.eval()
@@ -116,7 +119,8 @@ def _embed_all(vla: VLA, dataset: ChunkDataset, chunk: int = 64) -> torch.Tensor
     return torch.cat(zs)
 
 
-def _clip(module: torch.nn.Module, max_norm: float) -> float:
+def clip_grad(module: torch.nn.Module, max_norm: float) -> float:
+    """Clip `module`'s gradient norm to `max_norm` (0 = no clipping); returns the norm before clipping."""
     params = [p for p in module.parameters() if p.grad is not None]
     if not params:
         return 0.0
@@ -125,7 +129,9 @@ def _clip(module: torch.nn.Module, max_norm: float) -> float:
     return float(torch.linalg.vector_norm(torch.stack([p.grad.norm() for p in params])))
 
 
-class _Logger:
+class HistoryLogger:
+    """Loss history: the mean of each key over every `cfg.log_every` steps (and the last step)."""
+
     def __init__(self, cfg: TrainConfig, keys: tuple[str, ...]):
         self.cfg, self.keys = cfg, keys
         self.history: dict[str, list] = {"step": [], "lr": [], **{k: [] for k in keys}}
@@ -153,81 +159,18 @@ def pretrain(vla: VLA, dataset: ChunkDataset, cfg: TrainConfig, fit_normalizatio
     if fit_normalization:
         vla.set_normalization(**normalization_stats(dataset.episodes))
     vla.train()
-    opt = torch.optim.AdamW(_param_groups(vla, cfg.lr, cfg.weight_decay), lr=cfg.lr)
-    log = _Logger(cfg, ("loss", "grad_norm"))
+    opt = torch.optim.AdamW(param_groups(vla, cfg.lr, cfg.weight_decay), lr=cfg.lr)
+    log = HistoryLogger(cfg, ("loss", "grad_norm"))
     bar = tqdm(range(cfg.steps), desc="pretrain VLA", disable=not cfg.progress)
-    batches = _batches(dataset, cfg, vla.device)
+    stream = batches(dataset, cfg, vla.device)
     for step in bar:
         f = lr_factor(step, cfg)
         for g in opt.param_groups:
             g["lr"] = g["peak_lr"] * f
-        loss = vla.vla_loss(next(batches)[1], flow_samples=cfg.flow_samples)
+        loss = vla.vla_loss(next(stream)[1], flow_samples=cfg.flow_samples)
         opt.zero_grad(set_to_none=True)
         loss.backward()
-        gn = _clip(vla, cfg.grad_clip)
+        gn = clip_grad(vla, cfg.grad_clip)
         opt.step()
         log.add(step, cfg.lr * f, bar, loss=loss.item(), grad_norm=gn)
     return log.history
-
-
-def finetune_with_rl_token(vla: VLA, rl_token: RLToken, dataset: ChunkDataset, cfg: TrainConfig) -> dict[str, list]:
-    """Alg. 1 lines 2-3: minimize L_ro(phi) + alpha * L_vla(theta_vla) on one task's demos.
-
-    L_ro never reaches the VLA (z is detached for it). With alpha = 0 the VLA is frozen: it gets no
-    optimizer. With `cfg.finetune_backbone` False only the action expert trains. Whenever the
-    backbone is frozen, z is computed once per frame (eval mode) and cached: the same values a
-    per-step forward pass would give. The VLA's normalization is kept as pretrained.
-    Returns history {"step", "lr", "loss", "loss_ro", "loss_vla"}.
-    """
-    set_seed(cfg.seed)
-    frozen = cfg.alpha == 0
-    backbone_frozen = frozen or not cfg.finetune_backbone
-    req = [p.requires_grad for p in vla.parameters()]
-    if backbone_frozen:
-        (vla if frozen else vla.backbone).requires_grad_(False)
-    groups = _param_groups(rl_token, cfg.rl_token_lr, cfg.weight_decay)
-    if not frozen:
-        groups += _param_groups(vla, cfg.lr, cfg.weight_decay)  # only parameters that require grad
-    opt = torch.optim.AdamW(groups, lr=cfg.rl_token_lr)
-    vla.train(not frozen)
-    z_cache = _embed_all(vla, dataset) if backbone_frozen else None
-    rl_token.train()
-    log = _Logger(cfg, ("loss", "loss_ro", "loss_vla"))
-    bar = tqdm(range(cfg.steps), desc=f"finetune VLA + RL token (alpha={cfg.alpha})", disable=not cfg.progress)
-    batches = _batches(dataset, cfg, vla.device)
-    try:
-        for step in bar:
-            f = lr_factor(step, cfg)
-            for g in opt.param_groups:
-                g["lr"] = g["peak_lr"] * f
-            idx, batch = next(batches)
-            z = z_cache[idx] if z_cache is not None else vla.embed(batch)
-            loss_ro = rl_token.loss(rl_token_inputs(vla, z[: cfg.rl_token_batch_size or None], rl_token.config))
-            loss_vla = vla.vla_loss(batch, z=z, flow_samples=cfg.flow_samples) if not frozen else torch.zeros(())
-            loss = loss_ro + cfg.alpha * loss_vla
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            _clip(rl_token, cfg.grad_clip)
-            if not frozen:
-                _clip(vla, cfg.grad_clip)
-            opt.step()
-            log.add(step, cfg.rl_token_lr * f, bar, loss=loss.item(), loss_ro=loss_ro.item(), loss_vla=loss_vla.item())
-    finally:
-        for p, r in zip(vla.parameters(), req):
-            p.requires_grad_(r)
-    return log.history
-
-
-@torch.no_grad()
-def evaluate_rl_token(vla: VLA, rl_token: RLToken, dataset: ChunkDataset, n: int = 256, seed: int = 0) -> dict[str, float]:
-    """`RLToken.diagnostics` on n samples of `dataset` drawn with `seed` (e.g. held-out demos)."""
-    gen = torch.Generator().manual_seed(seed)
-    idx = torch.randperm(len(dataset), generator=gen)[: min(n, len(dataset))]
-    was = vla.training
-    vla.eval()
-    zs = []
-    for chunk in idx.split(64):
-        b = collate_chunks([dataset[int(i)] for i in chunk])
-        zs.append(rl_token_inputs(vla, vla.embed(b), rl_token.config))
-    vla.train(was)
-    return rl_token.diagnostics(torch.cat(zs), seed=seed)
