@@ -26,3 +26,10 @@ def _check_versions() -> None:
 
 
 _check_versions()
+
+# `import rlt` registers the Gymnasium ids (rlt/Ethernet-v0, rlt/Charger-v0, rlt/Screw-v0,
+# rlt/ZipTie-v0), as Gymnasium's own env packages do on import; the task modules themselves
+# load only when an env is made.
+from rlt.envs.registry import register_all as _register_all  # noqa: E402
+
+_register_all()

@@ -25,7 +25,14 @@ T = TypeVar("T")
 
 
 class ConfigError(ValueError):
-    """A params file does not match its stage's config dataclass."""
+    """A params file does not match its stage's config dataclass.
+
+    `problems` lists every problem found (one message each, naming its key); str(error) is
+    them joined by newlines, so one run of a check shows every typo, not only the first."""
+
+    def __init__(self, *problems: str):
+        self.problems = [m for p in problems for m in str(p).splitlines()] or ["invalid config"]
+        super().__init__("\n".join(self.problems))
 
 
 def load_section(path: str | Path = "params.yaml", section: str = "", cls: type[T] | None = None,
@@ -68,16 +75,21 @@ def from_dict(cls: type[T], raw: Any, where: str = "config") -> T:
         raise ConfigError(f"{where}: expected a mapping for {cls.__name__}, got {type(raw).__name__} {raw!r}")
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     hints = typing.get_type_hints(cls)
-    kwargs = {}
+    kwargs, problems = {}, []
+    # Every key is checked before raising: a user fixing params.yaml sees all problems at once.
     for key, value in raw.items():
         name = _join(where, str(key))
         if key not in fields:
-            raise ConfigError(f"{name}: unknown key{_suggest(str(key), fields)}")
-        kwargs[key] = _convert(hints[key], value, name)
-    missing = [n for n, f in fields.items() if n not in kwargs and f.default is dataclasses.MISSING
-               and f.default_factory is dataclasses.MISSING]
-    if missing:
-        raise ConfigError(f"{_join(where, missing[0])}: required key is missing")
+            problems.append(f"{name}: unknown key{_suggest(str(key), fields)}")
+            continue
+        try:
+            kwargs[key] = _convert(hints[key], value, name)
+        except ConfigError as e:
+            problems += e.problems
+    problems += [f"{_join(where, n)}: required key is missing" for n, f in fields.items()
+                 if n not in raw and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
+    if problems:
+        raise ConfigError(*problems)
     try:
         return cls(**kwargs)
     except (ValueError, TypeError) as e:

@@ -80,9 +80,14 @@ def enumerate_grid(params: dict) -> list[GridRun]:
     runs. Sections are parsed with their stages' typed configs: a bad key stops here, named."""
     from rlt.ablations import AblationsConfig
     from rlt.baselines.runner import BaselinesConfig
+    from rlt.check import task_problems
     from rlt.config import from_dict
     from rlt.rl.online import TrainOnlineConfig
 
+    # A misspelt task would otherwise only fail inside its run, after the others were launched.
+    bad_tasks = task_problems(params, "params", ("train_online.tasks", "ablations.task", "baselines.tasks"))
+    if bad_tasks:
+        raise ValueError("\n".join(bad_tasks))
     runs: list[GridRun] = []
     if "train_online" in params:
         c = from_dict(TrainOnlineConfig, params["train_online"] or {}, where="params: train_online")

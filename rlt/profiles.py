@@ -68,6 +68,16 @@ def load_profile(name: str) -> dict:
     return yaml.safe_load(path.read_text()) or {}
 
 
+def describe(path: Path) -> str:
+    """A profile's one-line description: the first line of its leading comment."""
+    for line in Path(path).read_text().splitlines():
+        if line.startswith("#"):
+            return line.lstrip("# ").rstrip(":").strip()
+        if line.strip():
+            break
+    return "(no description: start the file with a # comment)"
+
+
 def main(argv: list[str] | None = None) -> None:
     argv = sys.argv[1:] if argv is None else argv
     if len(argv) != 1:

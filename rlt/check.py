@@ -1,0 +1,116 @@
+"""`rlt check`: every section of params.yaml through its stage's typed config, before any work.
+
+    rlt check                      # params.yaml in this folder
+    rlt check --params p.yaml --profile smoke
+
+Each stage validates its own section when it starts, but `dvc repro` starts a stage only after
+its upstream stages finished: a typo in `train_online` used to surface ~35 minutes in. This
+loads every section at once (the same dataclasses the stages load) and checks every key that
+names a task against the task registry, and returns every problem found, each naming its key.
+`python -m rlt.repro` runs it before launching anything.
+"""
+
+from __future__ import annotations
+
+import importlib
+from pathlib import Path
+
+import yaml
+
+# section -> "module:Class" of the typed config its stage loads (imported lazily: cheap to list)
+SECTIONS = {
+    "generate_demos": "rlt.data.collect:DemosConfig",
+    "pretrain_vla": "rlt.vla.recipes:PretrainConfig",
+    "pretrain_resnet": "rlt.vision.pretrain:ResNetPretrainConfig",
+    "finetune_vla": "rlt.rl_token.finetune:FinetuneConfig",
+    "eval_base": "rlt.eval.vla_eval:EvalBaseConfig",
+    "warmup": "rlt.rl.online:WarmupConfig",
+    "train_online": "rlt.rl.online:TrainOnlineConfig",
+    "ablations": "rlt.ablations:AblationsConfig",
+    "baselines": "rlt.baselines.runner:BaselinesConfig",
+}
+# Sections without a typed config: the keys each may hold (the videos stage reads `report`).
+UNTYPED_SECTIONS = {"report": {"video_tasks", "video_seed"}}
+
+# Dotted keys whose value is a task name, a list of them, or a mapping keyed by them.
+TASK_KEYS = ("generate_demos.tasks", "pretrain_vla.tasks", "train_online.tasks", "train_online.task_rlt",
+             "train_online.episodes_full", "ablations.task", "baselines.tasks", "report.video_tasks")
+
+
+def config_class(section: str) -> type:
+    module, cls = SECTIONS[section].split(":")
+    return getattr(importlib.import_module(module), cls)
+
+
+def _get(params: dict, dotted: str):
+    node = params
+    for k in dotted.split("."):
+        if not isinstance(node, dict) or k not in node:
+            return None
+        node = node[k]
+    return node
+
+
+def task_problems(params: dict, where: str = "params.yaml", keys=TASK_KEYS) -> list[str]:
+    """One message per unknown task name under `keys` (e.g. `baselines.tasks: [ethernt]`)."""
+    from rlt.envs.registry import TASKS
+
+    problems = []
+    for key in keys:
+        value = _get(params, key)
+        names = [value] if isinstance(value, str) else list(value) if isinstance(value, (list, tuple, dict)) else []
+        for name in names:
+            if name not in TASKS:
+                problems.append(f"{where}: {key}: unknown task {name!r}; known tasks: {sorted(TASKS)}")
+    return problems
+
+
+def check_params(params: dict, where: str = "params.yaml") -> list[str]:
+    """Every problem of a loaded params mapping, one message each naming its key; [] if none."""
+    from rlt.config import ConfigError, _suggest, from_dict
+
+    if not isinstance(params, dict):
+        return [f"{where}: top level must be a mapping, got {type(params).__name__}"]
+    problems = []
+    known = {*SECTIONS, *UNTYPED_SECTIONS}
+    for section in params:
+        if section not in known:
+            problems.append(f"{where}: {section}: unknown section{_suggest(str(section), known)}")
+    for section in SECTIONS:
+        if section not in params:
+            problems.append(f"{where}: missing section {section!r} (its stage cannot run)")
+            continue
+        try:
+            from_dict(config_class(section), params[section] or {}, where=f"{where}: {section}")
+        except ConfigError as e:
+            problems += e.problems
+        except (ValueError, TypeError) as e:  # a __post_init__ check outside from_dict's wrapping
+            problems.append(f"{where}: {section}: {e}")
+    for section, keys in UNTYPED_SECTIONS.items():
+        for key in params.get(section) or {}:
+            if key not in keys:
+                problems.append(f"{where}: {section}.{key}: unknown key{_suggest(str(key), keys)}")
+    # A section's own check may already have named a bad task key (DemosConfig checks its
+    # tasks): report each key once.
+    for key in TASK_KEYS:
+        section, leaf = key.split(".", 1)
+        if not any(f"{section}: {leaf}:" in q or f"{key}:" in q for q in problems):
+            problems += task_problems(params, where, [key])
+    return problems
+
+
+def check_file(path: str | Path = "params.yaml", profile: str | None = None) -> list[str]:
+    """check_params on a params file, optionally with a profile overlay (profiles/<name>.yaml)."""
+    path = Path(path)
+    try:
+        params = yaml.safe_load(path.read_text()) or {}
+    except FileNotFoundError:
+        return [f"{path}: file not found"]
+    except yaml.YAMLError as e:
+        return [f"{path}: invalid YAML: {e}"]
+    where = str(path)
+    if profile:
+        from rlt.profiles import load_profile, merged
+
+        params, where = merged(load_profile(profile), params), f"{path} + profile {profile}"
+    return check_params(params, where)
