@@ -31,7 +31,7 @@ def filled_buffer(cfg: RLTConfig, n_episodes: int = 6, seed: int = 0) -> ChunkRe
         T = int(rng.integers(5, 25))
         for t in range(T):
             buf.add(rng.normal(size=cfg.state_dim), rng.uniform(-1, 1, cfg.action_dim),
-                    rng.uniform(-1, 1, cfg.action_dim), float(t == T - 1 and ep % 2 == 0),
+                    rng.uniform(-1, 1, (cfg.chunk, cfg.action_dim)), float(t == T - 1 and ep % 2 == 0),
                     intervention=bool(rng.random() < 0.1))
         buf.end_episode(rng.normal(size=cfg.state_dim), terminated=ep % 2 == 0, truncated=ep % 2 == 1,
                         final_reference=rng.uniform(-1, 1, (cfg.chunk, cfg.action_dim)))
@@ -71,16 +71,20 @@ def hesitant_reference(C, rng):
 
 def run_chunked_episode(env, C, rng, policy, buf=None, on_chunk_end=None):
     """Alg. 1's inner loop in miniature: at each chunk boundary get a reference chunk, pick an
-    action chunk, execute it step by step, store every step, then do the owed updates."""
+    action chunk, execute it step by step, store every step (with the reference chunk aligned to
+    it: at an offset inside the chunk a fresh 'VLA' sample, as the online loop does), then do the
+    owed updates."""
     x, steps = env.reset(), 0
     while True:
         ref = hesitant_reference(C, rng)
         chunk = policy(x, ref)
+        aligned = ref
         for k in range(C):
             x_next, r, terminated, truncated = env.step(chunk[k])
             steps += 1
             if buf is not None:
-                buf.add(x, chunk[k], ref[k], r)
+                buf.add(x, chunk[k], aligned, r)
+                aligned = hesitant_reference(C, rng)
             x = x_next
             if terminated or truncated:
                 if buf is not None:
@@ -136,15 +140,17 @@ def test_stride2_windows_returns_and_end_of_episode():
     T = 11
     x = lambda t: np.array([100.0 + t], np.float32)  # noqa: E731
     a = lambda t: np.array([t / 100.0], np.float32)  # noqa: E731
-    ref = lambda t: np.array([-t / 100.0], np.float32)  # noqa: E731
+    # R_t, the reference chunk aligned with step t: entry k = -(t + k/10), so a window shows
+    # which step's chunk it came from
+    R = lambda t: -(t + np.arange(C)[:, None] / 10.0).astype(np.float32)  # noqa: E731
     rewards = np.zeros(T)
     rewards[3], rewards[10] = 0.5, 1.0
     final_ref = np.array([[7.0], [8.0], [9.0], [10.0]], np.float32)
 
     for terminated in (True, False):
         buf = ChunkReplayBuffer(100, 1, 1, C, 2, gamma)
-        written = [buf.add(x(t), a(t), ref(t), rewards[t]) for t in range(T)]
-        # a full window at t is written once x_{t+C} and ref_{t+C:t+2C} exist: after step t+2C-1
+        written = [buf.add(x(t), a(t), R(t), rewards[t]) for t in range(T)]
+        # a full window at t is written once x_{t+C} and the steps to t+2C-1 exist
         assert written == [0] * 7 + [1, 0, 1, 0]
         assert buf.end_episode(np.array([999.0]), terminated=terminated, truncated=not terminated,
                                final_reference=final_ref) == 4
@@ -156,35 +162,60 @@ def test_stride2_windows_returns_and_end_of_episode():
         np.testing.assert_allclose(d["discount"], gamma ** np.array([4, 4, 4, 4, 3, 1]))
         # R = sum_k gamma^k r_{t+k}: r_3 = 0.5 is step 3 of window 0 and step 1 of window 2
         np.testing.assert_allclose(d["reward"], [0.5 * 0.125, 0.5 * 0.5, 0, 0, 0.25 * 1.0, 1.0])
-        # actions: the executed steps, zero-padded past the end
+        # references: the one chunk aligned with each start, never joined from two
+        for i, t in enumerate(range(0, T, 2)):
+            np.testing.assert_allclose(d["reference"][i], R(t))
+        # next references: R_{t+C}, and the VLA's chunk at x_T where t + n = T
+        np.testing.assert_allclose(d["next_reference"][0], R(4))
+        np.testing.assert_allclose(d["next_reference"][3], R(10))
+        np.testing.assert_allclose(d["next_reference"][4], final_ref)
+        # actions: the executed steps, continued past the end by the reference's own plan
         np.testing.assert_allclose(d["action"][0, :, 0], [0, 0.01, 0.02, 0.03])
-        np.testing.assert_allclose(d["action"][4, :, 0], [0.08, 0.09, 0.10, 0.0])
-        np.testing.assert_allclose(d["action"][5, :, 0], [0.10, 0, 0, 0])
-        # references: per-step references, continued by the final reference chunk at x_T
-        np.testing.assert_allclose(d["reference"][4, :, 0], [-0.08, -0.09, -0.10, 7.0])
-        np.testing.assert_allclose(d["next_reference"][0, :, 0], [-0.04, -0.05, -0.06, -0.07])
-        np.testing.assert_allclose(d["next_reference"][3, :, 0], [-0.10, 7.0, 8.0, 9.0])
-        np.testing.assert_allclose(d["next_reference"][4, :, 0], [7.0, 8.0, 9.0, 10.0])
+        np.testing.assert_allclose(d["action"][4, :, 0], [0.08, 0.09, 0.10, R(8)[3, 0]])
+        np.testing.assert_allclose(d["action"][5, :, 0], [0.10, *R(10)[1:, 0]])
         # only the transitions that reach x_T of a *terminated* episode stop bootstrapping
         expected_terminal = [0, 0, 0, 0, 1, 1] if terminated else [0] * 6
         np.testing.assert_array_equal(d["terminal"], expected_terminal)
+        # Monte-Carlo return to the episode's end, exact only for a terminated episode
+        mc = [sum(gamma ** (k - t) * rewards[k] for k in range(t, T)) for t in range(0, T, 2)]
+        np.testing.assert_allclose(d["mc_return"], mc, rtol=1e-6)
+        np.testing.assert_array_equal(d["mc_complete"], float(terminated))
+
+
+def test_windows_past_the_end_are_not_zero_padded():
+    """Issue 19: zero means "open the gripper". A successful episode's last windows used to end in
+    zeros, a spurious success feature; the tail now repeats the reference's plan at those steps."""
+    C, D = 10, 14
+    closed = np.zeros((C, D), np.float32)
+    closed[:, [6, 13]] = 1.0  # both grippers closed, as while holding a plug
+    buf = ChunkReplayBuffer(100, 2, D, C, 2, 0.99)
+    T = 23
+    for t in range(T):
+        buf.add(np.full(2, t), closed[0], closed, float(t == T - 1))
+    buf.end_episode(None, terminated=True)
+    d = buf.get(slice(0, len(buf)))
+    short = np.flatnonzero(d["n_valid"] < C)
+    assert len(short) == 5  # t = 14, 16, 18, 20, 22
+    assert (d["action"][short][..., [6, 13]] == 1.0).all()  # the gripper stays closed in every entry
 
 
 def test_end_episode_requires_a_reason_and_final_state_for_truncation():
     buf = ChunkReplayBuffer(10, 2, 1, 4, 2, 0.9)
-    buf.add([0, 0], [0], [0], 0.0)
+    buf.add([0, 0], [0], np.zeros((4, 1)), 0.0)
     with pytest.raises(ValueError, match="exactly one"):
         buf.end_episode([0, 0])
     with pytest.raises(ValueError, match="final_x"):
         buf.end_episode(None, truncated=True)
     assert buf.end_episode(None, terminated=True) == 1  # no final reference: zeros
     np.testing.assert_array_equal(buf.get(0)["next_reference"], 0)
+    with pytest.raises(ValueError, match="reference chunk"):  # a per-step reference action is refused
+        buf.add([0, 0], [0], [0.5], 0.0)
 
 
 def test_capacity_is_fifo():
     buf = ChunkReplayBuffer(5, 1, 1, 2, 2, 0.9)
     for t in range(20):
-        buf.add([t], [0], [0], 0.0)
+        buf.add([t], [0], [[0], [0]], 0.0)
     buf.end_episode([20], truncated=True)
     assert len(buf) == 5 and buf.num_added == 10
     assert sorted(buf.get(slice(0, 5))["x"][:, 0]) == [10, 12, 14, 16, 18]
@@ -193,9 +224,10 @@ def test_capacity_is_fifo():
 def test_intervention_stores_human_action_as_reference():
     buf = ChunkReplayBuffer(100, 2, 2, 2, 2, 0.9)
     human = np.array([0.7, -0.2])
-    buf.add([0, 0], [0.1, 0.1], [0.5, 0.5], 0.0)
-    buf.add([1, 1], human, [0.5, 0.5], 0.0, intervention=True)
-    buf.add([2, 2], [0.1, 0.1], [0.5, 0.5], 0.0)
+    ref = np.full((2, 2), 0.5)
+    buf.add([0, 0], [0.1, 0.1], ref, 0.0)
+    buf.add([1, 1], human, ref, 0.0, intervention=True)
+    buf.add([2, 2], [0.1, 0.1], ref, 0.0)
     buf.end_episode([3, 3], truncated=True)
     assert buf.num_intervention_steps == 1
     d = buf.get(0)
@@ -210,7 +242,7 @@ def test_buffer_state_dict_round_trip_is_exact():
     buf = filled_buffer(cfg)
     rng = np.random.default_rng(0)
     for t in range(9):  # leave an episode half-finished
-        buf.add(rng.normal(size=6), rng.uniform(-1, 1, 3), rng.uniform(-1, 1, 3), 0.0)
+        buf.add(rng.normal(size=6), rng.uniform(-1, 1, 3), rng.uniform(-1, 1, (4, 3)), 0.0)
     blob = io.BytesIO()
     torch.save(buf.state_dict(), blob)
     blob.seek(0)
@@ -218,7 +250,7 @@ def test_buffer_state_dict_round_trip_is_exact():
     restored.load_state_dict(torch.load(blob, weights_only=False))
     assert len(restored) == len(buf) and restored.num_added == buf.num_added
     for b in (buf, restored):  # finish the episode identically in both
-        b.add(np.ones(6), np.zeros(3), np.zeros(3), 1.0)
+        b.add(np.ones(6), np.zeros(3), np.zeros((4, 3)), 1.0)
         b.end_episode(np.ones(6), terminated=True)
     full = slice(0, len(buf))
     for k, v in buf.get(full).items():
@@ -362,13 +394,29 @@ def test_bf16_autocast_losses_close_to_fp32():
     buf = filled_buffer(cfg)
     out = {}
     for bf16 in (False, True):
-        agent = RLTAgent(tiny_cfg(hidden_dims=(64, 64), batch_size=256, bf16_autocast=bf16))
+        agent = RLTAgent(tiny_cfg(hidden_dims=(64, 64), batch_size=256))
+        agent.bf16 = bf16  # the bf16 path itself, on any CPU (resolve_bf16 would refuse it on AVX2)
         rng = np.random.default_rng(0)
         out[bf16] = [agent.update(buf.sample(256, rng)) for _ in range(6)]
     for i32, i16 in zip(out[False], out[True]):
         for k in ("critic/loss", "actor/loss"):
             if k in i32:
                 assert i16[k] == pytest.approx(i32[k], rel=0.02, abs=0.005), k
+
+
+def test_fp32_by_default_and_bf16_only_where_the_cpu_has_it(monkeypatch):
+    """Issue 19: bf16 autocast ran 12x slower on an AVX2-only CPU. It is off by default, and a
+    request on a CPU without native bf16 warns and runs fp32; with native bf16 it is honoured."""
+    from rlt.rl import precision
+
+    assert RLTConfig().bf16_autocast is False and RLTAgent(tiny_cfg()).bf16 is False
+    monkeypatch.setattr(precision, "native_bf16", lambda: False)
+    with pytest.warns(RuntimeWarning, match="no native bf16.*fp32"):
+        agent = RLTAgent(tiny_cfg(bf16_autocast=True))
+    assert agent.bf16 is False
+    monkeypatch.setattr(precision, "native_bf16", lambda: True)
+    assert RLTAgent(tiny_cfg(bf16_autocast=True)).bf16 is True
+    assert precision.cpu_capability().split("+")[0] == torch.backends.cpu.get_cpu_capability()
 
 
 def test_config_validation_names_the_field():
@@ -378,6 +426,8 @@ def test_config_validation_names_the_field():
         RLTConfig(reference_dropout=1.5)
     with pytest.raises(ValueError, match="bc_reduction"):
         RLTConfig(bc_reduction="l1")
+    with pytest.raises(ValueError, match="state_norm"):
+        RLTConfig(state_norm="batch_norm")
     with pytest.raises(ValueError, match="stride"):
         RLTConfig(chunk=1)  # stride 2 > chunk 1: the w/o-chunk ablation must also set stride=1
     with pytest.raises(ValueError, match="unknown key"):
@@ -389,9 +439,10 @@ def test_config_validation_names_the_field():
     {"beta": 0.0},  # w/o BC
     {"chunk": 1, "stride": 1},  # w/o chunk
     {"use_reference_in_actor": False},  # w/o pass-through
-    {"hidden_layer_norm": True, "input_layer_norm": False, "bc_reduction": "sum"},
+    {"hidden_layer_norm": True, "state_norm": "layer_norm", "bc_reduction": "sum"},
+    {"state_norm": "none"},
     {"target_noise_std": 0.0, "reference_dropout": 0.0, "critic_updates_per_actor_update": 1},
-], ids=["no_bc", "no_chunk", "no_pass_through", "norms", "no_noise"])
+], ids=["no_bc", "no_chunk", "no_pass_through", "norms", "no_state_norm", "no_noise"])
 def test_ablation_configs_train(overrides):
     cfg = tiny_cfg(**overrides)
     buf = filled_buffer(cfg)
@@ -407,11 +458,12 @@ def test_multi_tensor_optimizer_steps_match_the_per_tensor_loops(bf16, monkeypat
     """RLTAgent's foreach Adam, foreach grad clipping and multi-tensor Polyak step give bit-for-bit
     the weights of torch's default per-tensor Adam loop, a per-tensor clip and a per-tensor lerp (so
     the speed-up changed no result). A tiny clip norm makes every update clip."""
-    cfg = tiny_cfg(bf16_autocast=bf16, grad_clip=0.01)
+    cfg = tiny_cfg(grad_clip=0.01)
     buf = filled_buffer(cfg)
     rng = np.random.default_rng(0)
     batches = [buf.sample(cfg.batch_size, rng) for _ in range(20)]
     fast, loop = RLTAgent(cfg), RLTAgent(cfg)
+    fast.bf16 = loop.bf16 = bf16  # the bf16 path itself, on any CPU
     for batch in batches:
         fast.update(batch)
     loop.actor_opt = torch.optim.Adam(loop.actor.parameters(), lr=cfg.actor_lr, foreach=False)
@@ -460,7 +512,7 @@ def test_ready_batches_carry_the_td_target_and_give_the_same_critic_update():
 
     from rlt.rl.learner import ReadyBatches
 
-    cfg = tiny_cfg(bf16_autocast=True)
+    cfg = tiny_cfg()
     buf = filled_buffer(cfg)
     ring = ReadyBatches(mp.get_context("spawn"), cfg, slots=2)
     reader = copy.copy(ring)  # the consumer process's copy: same slots and semaphores, own place

@@ -9,7 +9,13 @@ does one actor update; the target critics move by Polyak averaging after every c
     actor:   a ~ pi(x, dropout(ref)),  L_pi = mean[-Q_1(x, a) + beta * ||a - ref||^2]
 
 ref' is the stored reference chunk at x' and enters the target actor undropped (at inference
-the reference is always present). Reference dropout zeroes the whole reference chunk of a
+the reference is always present).
+
+State normalization (`RLTConfig.state_norm`, default "standardize"): per-feature statistics of x
+set once by `fit_state_normalization` from the warmup data, frozen for the run, saved with the
+networks. Precision: fp32 unless bf16 autocast is requested and the CPU runs it natively
+(rlt/rl/precision.py). Critic health: every TD target counts whether the [target_min,
+target_max] bound clipped it (`td_stats`), a result of the run (rlt/rl/health.py). Reference dropout zeroes the whole reference chunk of a
 random `reference_dropout` fraction of the actor batch; the BC term always uses the true one.
 """
 
@@ -22,7 +28,8 @@ import torch
 from torch import nn
 
 from rlt.rl.config import RLTConfig
-from rlt.rl.networks import Actor, TwinCritic
+from rlt.rl.networks import Actor, StateStandardizer, TwinCritic
+from rlt.rl.precision import resolve_bf16
 
 
 @contextlib.contextmanager
@@ -98,7 +105,7 @@ def set_adam_kernel(opt: torch.optim.Adam, fused: bool) -> None:
 class RLTAgent:
     def __init__(self, cfg: RLTConfig):
         self.cfg = cfg
-        net_kw = dict(input_layer_norm=cfg.input_layer_norm, hidden_layer_norm=cfg.hidden_layer_norm)
+        net_kw = dict(state_norm=cfg.state_norm, hidden_layer_norm=cfg.hidden_layer_norm)
         # Network init draws from a private stream so the seed alone fixes the weights.
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(cfg.seed)
@@ -116,6 +123,9 @@ class RLTAgent:
         self.num_critic_updates = 0
         self.num_actor_updates = 0
         self.fused_adam = False  # see set_adam_kernel; only the async learner processes set it
+        self.bf16 = resolve_bf16(cfg.bf16_autocast)  # what runs, not what was asked (fp32 fallback)
+        # TD targets computed, and how many the bound clipped from below / above
+        self.td_stats = {"targets": 0, "clipped_low": 0, "clipped_high": 0}
 
     def use_fused_adam(self, fused: bool = True) -> None:
         self.fused_adam = fused
@@ -123,7 +133,36 @@ class RLTAgent:
             set_adam_kernel(opt, fused)
 
     def _autocast(self):
-        return torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.cfg.bf16_autocast)
+        return torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16)
+
+    # --- state normalization -----------------------------------------------------------------
+
+    def _standardizers(self) -> list[StateStandardizer]:
+        return [m for net in (self.actor, self.critic, self.critic_target) for m in net.modules()
+                if isinstance(m, StateStandardizer)]
+
+    @property
+    def state_normalization_fitted(self) -> bool:
+        """True once the statistics are set (always True for state_norm other than "standardize")."""
+        return all(bool(m.fitted) for m in self._standardizers())
+
+    def fit_state_normalization(self, xs) -> None:
+        """Set the per-feature mean and std of x (state_norm "standardize") from the rows of `xs`
+        (the warmup data's states), in the actor, the critics and the target critics alike. Once
+        per run: the statistics are part of the run's networks and stay frozen, so a second call
+        is an error."""
+        mods = self._standardizers()
+        if not mods:
+            return
+        if self.state_normalization_fitted:
+            raise RuntimeError("RLTAgent.fit_state_normalization: already fitted (the statistics are frozen for the run)")
+        xs = torch.as_tensor(np.asarray(xs, np.float32))
+        if xs.dim() != 2 or xs.shape[1] != self.cfg.state_dim or xs.shape[0] < 2:
+            raise ValueError(f"fit_state_normalization: need (N >= 2, state_dim={self.cfg.state_dim}) states, "
+                             f"got {tuple(xs.shape)}")
+        mean, std = xs.mean(0), xs.std(0)
+        for m in mods:
+            m.fit(mean, std)
 
     # --- acting ------------------------------------------------------------------------------
 
@@ -158,6 +197,11 @@ class RLTAgent:
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
         """One critic update with its Polyak step, then an actor update every
         `critic_updates_per_actor_update` calls, on the same batch. Returns scalar diagnostics."""
+        if not self.state_normalization_fitted:
+            # An owner that never fitted the statistics (the DSRL baseline, tests) gets them from
+            # its first batch, i.e. from the data learning starts on; online RLT fits them from
+            # the whole warmup buffer before its first update.
+            self.fit_state_normalization(torch.cat([batch["x"], batch["next_x"]]))
         info = self.update_critic(batch)
         if self.actor_update_due():
             info.update(self.update_actor(batch))
@@ -204,7 +248,12 @@ class RLTAgent:
                                        noise_std=cfg.target_noise_std, noise_clip=cfg.target_noise_clip)
             tq1, tq2 = self.critic_target(b["next_x"], next_a)
         bootstrap = b["discount"] * (1.0 - b["terminal"])  # gamma^n, 0 after termination
-        return (b["reward"] + bootstrap * torch.min(tq1, tq2).float()).clamp(cfg.target_min, cfg.target_max)
+        raw = b["reward"] + bootstrap * torch.min(tq1, tq2).float()
+        # how often the bound acts is a result: a critic that sits at the clamp has not learned the return
+        self.td_stats["targets"] += raw.numel()
+        self.td_stats["clipped_low"] += int((raw < cfg.target_min).sum())
+        self.td_stats["clipped_high"] += int((raw > cfg.target_max).sum())
+        return raw.clamp(cfg.target_min, cfg.target_max)
 
     def _step(self, name: str, loss: torch.Tensor, net: nn.Module, opt) -> torch.Tensor:
         return guarded_step("RLTAgent", name, loss, net, opt, self.cfg.grad_clip, self.num_critic_updates)
@@ -243,6 +292,7 @@ class RLTAgent:
             "act_gen": self.act_gen.get_state(),
             "num_critic_updates": self.num_critic_updates,
             "num_actor_updates": self.num_actor_updates,
+            "td_stats": dict(self.td_stats),
         }
 
     def load_state_dict(self, state: dict):
@@ -260,4 +310,5 @@ class RLTAgent:
         self.act_gen.set_state(state["act_gen"])
         self.num_critic_updates = int(state["num_critic_updates"])
         self.num_actor_updates = int(state["num_actor_updates"])
+        self.td_stats = dict(state.get("td_stats", {"targets": 0, "clipped_low": 0, "clipped_high": 0}))
 

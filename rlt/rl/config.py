@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from rlt.config import check_ints
 
 BC_REDUCTIONS = ("step_mean", "sum", "mean")
+STATE_NORMS = ("standardize", "layer_norm", "none")  # = rlt.rl.networks.STATE_NORMS
 
 
 @dataclass
@@ -36,8 +37,13 @@ class RLTConfig:
 
     # --- networks -----------------------------------------------------------------------------
     hidden_dims: tuple[int, ...] = (256, 256)  # paper: 2x256; (512, 512, 512) for screw
-    input_layer_norm: bool = True  # LayerNorm on the state part x of every MLP input (token
-    #   and proprio have arbitrary scales; actions and references are already in [-1, 1])
+    state_norm: str = "standardize"  # normalization of the state part x of every MLP input
+    #   (actions and references are already in [-1, 1]): "standardize" = per-feature (x - mean)
+    #   / std with statistics from the warmup data, frozen for the run and saved with it;
+    #   "layer_norm" = one per-sample LayerNorm over the whole x (the old default: it removes each
+    #   sample's mean and scale across features, so the 28 proprio features' millimetres share one
+    #   scale with the 128 token features; plain TD3 on a 4-D benchmark stalled with it, issue 19);
+    #   "none" = raw x.
     hidden_layer_norm: bool = False  # LayerNorm after each hidden Linear (RLPD-style critic)
     actor_std: float = 0.05  # fixed std of the Gaussian actor, in normalized action units
     use_reference_in_actor: bool = True  # False = "w/o pass-through": actor sees x only
@@ -67,7 +73,9 @@ class RLTConfig:
     batch_size: int = 256
     critic_updates_per_actor_update: int = 2  # paper: two critic updates per actor update
     utd_ratio: int = 5  # critic updates per stored chunk transition (see module docstring)
-    bf16_autocast: bool = False  # CPU bf16 autocast for forward passes (~1.5x, DESIGN.md)
+    bf16_autocast: bool = False  # opt-in CPU bf16 autocast for forward passes: ~1.5x where the CPU
+    #   has native bf16 (AVX512_BF16 / AMX), 12x *slower* on AVX2-only CPUs, and results then depend
+    #   on the CPU; without native bf16 the agent warns and runs fp32 (rlt/rl/precision.py)
 
     # --- data / schedule ----------------------------------------------------------------------
     replay_capacity: int = 100_000  # chunk transitions (~3 KB each at the default widths)
@@ -89,6 +97,8 @@ class RLTConfig:
             raise ValueError(f"RLTConfig.actor_std must be >= 0, got {self.actor_std!r}")
         if not self.beta >= 0.0:
             raise ValueError(f"RLTConfig.beta must be >= 0, got {self.beta!r}")
+        if self.state_norm not in STATE_NORMS:
+            raise ValueError(f"RLTConfig.state_norm must be one of {STATE_NORMS}, got {self.state_norm!r}")
         if self.bc_reduction not in BC_REDUCTIONS:
             raise ValueError(f"RLTConfig.bc_reduction must be one of {BC_REDUCTIONS}, "
                              f"got {self.bc_reduction!r}")

@@ -14,6 +14,48 @@ import torch
 from torch import nn
 
 
+STATE_NORMS = ("standardize", "layer_norm", "none")
+
+
+class StateStandardizer(nn.Module):
+    """Per-feature standardization of the RL state x: (x - mean) / std, clipped to +-`clip`.
+
+    The statistics are buffers: `RLTAgent.fit_state_normalization` sets them once from the warmup
+    data, they stay frozen for the run and travel in the agent's checkpoint. Unlike a per-sample
+    LayerNorm over x (issue 19), this keeps each feature's scale and offset: a proprio feature
+    that moves by a millimetre moves the input by the same amount in every sample. Until fitted
+    it is the identity. `min_std` keeps a feature that was constant in the warmup data from being
+    blown up once it moves; `clip` (10 standard deviations, as Stable-Baselines3's VecNormalize)
+    bounds what a state far outside the warmup data can do to the first layer."""
+
+    def __init__(self, dim: int, min_std: float = 1e-3, clip: float = 10.0):
+        super().__init__()
+        self.min_std, self.clip = min_std, clip
+        self.register_buffer("mean", torch.zeros(dim))
+        self.register_buffer("std", torch.ones(dim))
+        self.register_buffer("fitted", torch.tensor(False))
+
+    @torch.no_grad()
+    def fit(self, mean: torch.Tensor, std: torch.Tensor) -> None:
+        self.mean.copy_(mean)
+        self.std.copy_(std.clamp_min(self.min_std))
+        self.fitted.fill_(True)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return ((x - self.mean) / self.std).clamp(-self.clip, self.clip)
+
+
+def state_norm_module(kind: str, state_dim: int) -> nn.Module:
+    """The input normalization of x named by RLTConfig.state_norm."""
+    if kind == "standardize":
+        return StateStandardizer(state_dim)
+    if kind == "layer_norm":  # the old default: one per-sample LayerNorm over the whole x
+        return nn.LayerNorm(state_dim)
+    if kind == "none":
+        return nn.Identity()
+    raise ValueError(f"RLTConfig.state_norm must be one of {STATE_NORMS}, got {kind!r}")
+
+
 def mlp(in_dim: int, hidden_dims: tuple[int, ...], out_dim: int, hidden_layer_norm: bool = False) -> nn.Sequential:
     layers: list[nn.Module] = []
     d = in_dim
@@ -40,11 +82,11 @@ class Actor(nn.Module):
     """
 
     def __init__(self, state_dim: int, action_dim: int, chunk: int, hidden_dims: tuple[int, ...],
-                 std: float, use_reference: bool = True, input_layer_norm: bool = True,
+                 std: float, use_reference: bool = True, state_norm: str = "standardize",
                  hidden_layer_norm: bool = False):
         super().__init__()
         self.action_dim, self.chunk, self.std, self.use_reference = action_dim, chunk, std, use_reference
-        self.state_norm = nn.LayerNorm(state_dim) if input_layer_norm else nn.Identity()
+        self.state_norm = state_norm_module(state_norm, state_dim)
         in_dim = state_dim + (chunk * action_dim if use_reference else 0)
         self.net = mlp(in_dim, hidden_dims, chunk * action_dim, hidden_layer_norm)
 
@@ -75,9 +117,9 @@ class QNetwork(nn.Module):
     """Q(x, a_1:C) -> (B,)."""
 
     def __init__(self, state_dim: int, action_dim: int, chunk: int, hidden_dims: tuple[int, ...],
-                 input_layer_norm: bool = True, hidden_layer_norm: bool = False):
+                 state_norm: str = "standardize", hidden_layer_norm: bool = False):
         super().__init__()
-        self.state_norm = nn.LayerNorm(state_dim) if input_layer_norm else nn.Identity()
+        self.state_norm = state_norm_module(state_norm, state_dim)
         self.net = mlp(state_dim + chunk * action_dim, hidden_dims, 1, hidden_layer_norm)
 
     def forward(self, x: torch.Tensor, action: torch.Tensor) -> torch.Tensor:

@@ -48,21 +48,30 @@ from rlt.envs.teleop import TeleopConfig
 from rlt.eval.rollout import eval_seeds
 from rlt.rl.agent import RLTAgent
 from rlt.rl.config import RLTConfig
+from rlt.rl.health import critic_health
 from rlt.rl.interventions import InterventionConfig, InterventionRule
 from rlt.rl.learner import AsyncLearner, SplitLearner, SyncLearner
+from rlt.rl.precision import cpu_capability
 from rlt.rl.replay import ChunkReplayBuffer
 from rlt.rl_token.model import RLToken, rl_token_inputs
 from rlt.utils import atomic_torch_save
 from rlt.vla.model import VLA
 from rlt.vla.policy import VLAPolicy, obs_to_batch
 
-CHECKPOINT_FORMAT = 1
-# Seed streams: evaluation uses eval_base's seeds (EVAL_SEED_OFFSET + setting base), so RLT and
-# the base VLA are compared on the same episodes; training and warmup draw from disjoint ranges.
+CHECKPOINT_FORMAT = 2  # 2: aligned reference chunks, no zero padding, state standardization (issue 19)
+# Seed streams (env reset + VLA noise per episode), one place for every stage:
+#   evaluation  EVAL_SEED_OFFSET + EVAL_SETTING_BASE[setting] + i, i = 0..n-1: `evaluation_seeds`.
+#               eval_base, RLT's evaluation rounds, the ablations and the baselines all use it, so
+#               every method is scored on the same episodes (a round of n uses the first n).
+#   tuning      TUNING_SEED_BASE + EVAL_SETTING_BASE[setting] + i: evaluation episodes for choosing
+#               hyperparameters (train_online.eval_seed_set: tuning). No reported number uses them.
+#   training / warmup episodes draw from their own disjoint ranges below.
 EVAL_SETTING_BASE = {"critical": 0, "full": 100_000}
 TRAIN_SEED_BASE = 2_000_000
 DECISION_STEPS = 10  # control steps between the operator's take-over decisions (RLT's chunk C at 50 Hz)
 WARMUP_SEED_BASE = 3_000_000
+TUNING_SEED_BASE = 5_000_000
+EVAL_SEED_SETS = ("report", "tuning")
 LEARNERS = ("sync", "async", "async_split")  # rlt/rl/learner.py
 _ENV_KEYS = {f.name for f in dataclasses.fields(EnvConfig)} - {"image_size", "render"}
 _TELEOP_KEYS = {f.name for f in dataclasses.fields(TeleopConfig)}
@@ -86,9 +95,15 @@ class TrainOnlineConfig:
     episodes_critical: int = 40  # training episodes from the critical-phase reset
     episodes_full: dict[str, int] = field(default_factory=dict)  # task -> full-task episodes after those
     initial_updates: int = 500  # learner updates on the warmup data before the actor first acts
-    execute_steps: int = 20  # base-VLA chunk prefix before re-planning (full-task pre-critical phase)
+    execute_steps: int = 10  # base-VLA chunk prefix before re-planning (full-task pre-critical
+    #   phase); 10 = RLT's C and eval_base's cadence, so the base is the same policy everywhere
     eval_every: int = 10  # training episodes between evaluation rounds (and one at the end)
-    eval_episodes: int = 10  # episodes per evaluation round (fixed seeds)
+    eval_episodes: int = 10  # episodes per intermediate evaluation round (the first of the fixed seeds)
+    final_eval_episodes: int = 50  # critical-phase episodes of the final round: eval_base's 50 seeds
+    final_eval_episodes_full: int = 20  # full-task episodes of the final round (eval_base: 20); the
+    #   final round evaluates every setting of the run's schedule
+    eval_seed_set: str = "report"  # "report": eval_base's seeds; "tuning": the tuning range
+    #   (TUNING_SEED_BASE), for choosing hyperparameters on episodes no reported number uses
     checkpoint_every: int = 5  # training episodes between checkpoints
     interventions: InterventionConfig = field(default_factory=InterventionConfig)
     env: dict[str, Any] = field(default_factory=dict)  # rlt.envs.base.EnvConfig overrides (time limits...)
@@ -108,7 +123,10 @@ class TrainOnlineConfig:
             raise ValueError(f"learner must be one of {LEARNERS}, got {self.learner!r}")
         if self.async_max_lag < 0:
             raise ValueError(f"async_max_lag must be >= 0, got {self.async_max_lag!r}")
-        for k in ("episodes_critical", "initial_updates", "eval_episodes"):
+        if self.eval_seed_set not in EVAL_SEED_SETS:
+            raise ValueError(f"eval_seed_set must be one of {EVAL_SEED_SETS}, got {self.eval_seed_set!r}")
+        for k in ("episodes_critical", "initial_updates", "eval_episodes", "final_eval_episodes",
+                  "final_eval_episodes_full"):
             if getattr(self, k) < 0:
                 raise ValueError(f"{k} must be >= 0, got {getattr(self, k)!r}")
         for k in ("eval_every", "checkpoint_every", "threads", "execute_steps"):
@@ -146,6 +164,18 @@ class WarmupConfig:
             raise ValueError(f"setting must be one of {SETTINGS}, got {self.setting!r}")
         _check_overrides("env", self.env, _ENV_KEYS)
         EnvConfig(**self.env)
+
+
+def evaluation_seeds(setting: str, n: int, seed_set: str = "report") -> list[int]:
+    """The env seeds of an evaluation round of `n` episodes in `setting`: eval_base's fixed seeds
+    ("report"), or the tuning range that no reported number uses ("tuning")."""
+    if setting not in EVAL_SETTING_BASE:
+        raise ValueError(f"evaluation setting must be one of {sorted(EVAL_SETTING_BASE)}, got {setting!r}")
+    if seed_set == "report":
+        return eval_seeds(n, EVAL_SETTING_BASE[setting])
+    if seed_set == "tuning":
+        return [TUNING_SEED_BASE + EVAL_SETTING_BASE[setting] + i for i in range(n)]
+    raise ValueError(f"eval_seed_set must be one of {EVAL_SEED_SETS}, got {seed_set!r}")
 
 
 # --- the frozen VLA as the RL interface --------------------------------------------------------
@@ -241,11 +271,15 @@ class Rollout:
             if k >= next_decision:
                 human = mode == "train" and rule.at_chunk_boundary(info["task_state"])
                 next_decision = (k // DECISION_STEPS + 1) * DECISION_STEPS
-            if human:  # the operator's actions become the reference: no VLA chunk needed
-                x, ref = (frozen.rl_state(with_images(env, obs)) if store else None), None
+            # x and ref = R_t, the reference chunk aligned with this step. When the operator
+            # drives, the stored reference of its steps is its executed action (the buffer does
+            # that); R_t is still sampled because a window starting here runs past the takeover.
+            if human and not store:
+                x = ref = None
             else:
                 x, ref = frozen.state_and_reference(with_images(env, obs), base.sample_noise())
-                chunk = ref if mode == "warmup" else self.agent.act(x, ref, deterministic=mode == "eval")
+                if not human:
+                    chunk = ref if mode == "warmup" else self.agent.act(x, ref, deterministic=mode == "eval")
             for k in range(C):
                 if human:
                     a = self.teleop.act(obs)
@@ -255,12 +289,21 @@ class Rollout:
                 obs, r, term, trunc, info = env.step(a)
                 steps += 1
                 if store:
-                    buf.add(x, a, a if human else ref[k], r, intervention=human)
+                    buf.add(x, a, ref, r, intervention=human)
                 if term or trunc:
                     break
-                # x only where a stored transition reads it (stride offsets): saves a render and
-                # an RL-token pass at every other step.
-                x = frozen.rl_state(with_images(env, obs)) if store and k + 1 < C and buf.needs_x(buf.episode_steps) else None
+                # x and R_t only where a stored transition reads them (stride offsets): saves a
+                # render and a VLA pass at every other step. At an offset R_t is a fresh VLA
+                # sample at x_t, not the boundary's chunk shifted by the offset (issue 19): it is
+                # exactly what the actor would be given at x_t (a VLA chunk sampled at that very
+                # observation, entries 0..C-1), it works for every state encoder that offers
+                # state_and_reference (the ResNet-10 ablations keep only C entries), and it costs
+                # one action-expert pass per stride offset, small beside the learner's updates
+                # (docs/rl.md). The shifted chunk would pair x_t with a plan made C-k steps earlier.
+                if store and k + 1 < C and buf.needs_x(buf.episode_steps):
+                    x, ref = frozen.state_and_reference(with_images(env, obs), base.sample_noise())
+                else:
+                    x = ref = None
             if store and (term or trunc):
                 # Truncated: bootstrap from x_T with the VLA's chunk there. Terminated (success or
                 # failure): nothing after x_T is read for value, so no render/VLA call is spent on it.
@@ -271,11 +314,14 @@ class Rollout:
             if mode == "train":
                 self.after_chunk()
         dt = env.dt
+        intervention_steps = rule.steps_used if mode == "train" else 0
         return {"setting": setting, "success": bool(info["success"]), "failure": bool(info["failure"]),
                 "steps": steps, "seconds": steps * dt, "critical_steps": steps - pre_steps,
                 "critical_seconds": (steps - pre_steps) * dt,
                 "interventions": rule.num_interventions if mode == "train" else 0,
-                "intervention_steps": rule.steps_used if mode == "train" else 0,
+                "intervention_steps": intervention_steps,
+                # share of the RL segment the operator drove (the intervention rate over training)
+                "intervention_rate": intervention_steps / max(1, steps - pre_steps),
                 "wall_seconds": time.perf_counter() - t0, "seed": seed}
 
 
@@ -406,6 +452,7 @@ def train_online(cfg: TrainOnlineConfig, task: str, seed: int, vla: VLA, rl_toke
 
     def save():
         learner.sync_state()  # async: the learner's agent and sampler, after it caught up
+        s["critic_health"] = critic_health(agent, buf, seed=seed)
         atomic_torch_save({"format": CHECKPOINT_FORMAT, "params_hash": run_hash, "task": task, "seed": seed,
                            "config": to_dict(cfg), "state": s, "agent": agent.state_dict(),
                            "buffer": buf.state_dict(), "rng": _rng_state(rng, ro)}, ckpt_path)
@@ -419,7 +466,10 @@ def train_online(cfg: TrainOnlineConfig, task: str, seed: int, vla: VLA, rl_toke
         return {"task": task, "seed": seed, "params_hash": run_hash, "episodes": s["episode"],
                 "robot_seconds": s["robot_steps"] * ro.env.dt, "data_seconds": s["data_steps"] * ro.env.dt,
                 "critic_updates": agent.num_critic_updates, "transitions": buf.num_added,
-                "intervention_steps": buf.num_intervention_steps, "wall_seconds": s["wall"], "done": s["done"]}
+                "intervention_steps": buf.num_intervention_steps, "wall_seconds": s["wall"], "done": s["done"],
+                # what ran, not what was asked: bf16 only where the CPU has it (rlt/rl/precision.py)
+                "precision": "bf16" if agent.bf16 else "fp32", "cpu_capability": cpu_capability(),
+                "critic_health": s.get("critic_health", {})}
 
     if ckpt_path.exists():
         ck = load_checkpoint(ckpt_path)
@@ -462,6 +512,8 @@ def train_online(cfg: TrainOnlineConfig, task: str, seed: int, vla: VLA, rl_toke
         s["warmup_episode"] += 1
     # Learning starts: a first burst on the warmup data, then the UTD budget counts from here.
     first = s["learning"] is None
+    if first:  # state statistics from the warmup data, frozen from here on (RLTConfig.state_norm)
+        agent.fit_state_normalization(_buffer_states(buf))
     s["learning"] = learner.start(s["learning"], cfg.initial_updates)
     if first:
         log(f"train_online {task}/{seed}: learning starts with {len(buf)} transitions, "
@@ -482,6 +534,12 @@ def train_online(cfg: TrainOnlineConfig, task: str, seed: int, vla: VLA, rl_toke
     return result()
 
 
+def _buffer_states(buf: ChunkReplayBuffer) -> np.ndarray:
+    """Every state x the replay holds (x and next_x of its transitions): the warmup data at learning start."""
+    d = buf.get(slice(0, len(buf)))
+    return np.concatenate([d["x"], d["next_x"]])
+
+
 def _train_episodes(cfg, task, seed, method, schedule, ro, s, learner, stored, save, log, stop_after_episodes):
     """The training episodes of `train_online` (Alg. 1's outer loop), evaluation rounds and checkpoints."""
     agent = ro.agent
@@ -492,23 +550,30 @@ def _train_episodes(cfg, task, seed, method, schedule, ro, s, learner, stored, s
         s["episode"] = ep + 1
         log(f"train_online {task}/{seed} ep {ep} [{setting}]: success={row['success']} steps={row['steps']} "
             f"interventions={row['interventions']} updates={agent.num_critic_updates} wall={s['wall']:.0f}s")
-        if s["episode"] % cfg.eval_every == 0 or s["episode"] == len(schedule):
+        final = s["episode"] == len(schedule)
+        if s["episode"] % cfg.eval_every == 0 or final:
             learner.catch_up()  # async: evaluate the actor of exactly the budgeted updates
-            s["eval_rows"] += evaluate_actor(ro, task, seed, setting, cfg.eval_episodes, s, method)
-            ev = [r for r in s["eval_rows"] if r["train_episode"] == s["episode"]]
-            log(f"train_online {task}/{seed} eval after {s['episode']} episodes [{setting}]: "
-                f"success {sum(r['success'] for r in ev)}/{len(ev)}, "
-                f"mean steps {np.mean([r['steps'] for r in ev]) if ev else float('nan'):.0f}")
+            # The final round: every setting of the schedule on eval_base's seeds and counts (50
+            # critical, 20 full), so RLT and the base are compared on the same episodes.
+            rounds = ([(st, cfg.final_eval_episodes if st == "critical" else cfg.final_eval_episodes_full)
+                       for st in dict.fromkeys(schedule)] if final else [(setting, cfg.eval_episodes)])
+            for st, n in rounds:
+                s["eval_rows"] += evaluate_actor(ro, task, seed, st, n, s, method, cfg.eval_seed_set)
+                ev = [r for r in s["eval_rows"] if r["train_episode"] == s["episode"] and r["setting"] == st]
+                log(f"train_online {task}/{seed} eval after {s['episode']} episodes [{st}]: "
+                    f"success {sum(r['success'] for r in ev)}/{len(ev)}, "
+                    f"mean steps {np.mean([r['steps'] for r in ev]) if ev else float('nan'):.0f}")
         if stop_after_episodes is not None and s["episode"] >= stop_after_episodes:
             raise RunInterrupted(f"stopped after {s['episode']} episodes (no checkpoint written for them)")
         if s["episode"] % cfg.checkpoint_every == 0 and s["episode"] < len(schedule):
             save()
 
 
-def evaluate_actor(ro: Rollout, task: str, seed: int, setting: str, n: int, s: dict, method: str = "rlt") -> list[dict]:
-    """Deterministic actor on eval_base's fixed seeds; nothing stored, no interventions."""
+def evaluate_actor(ro: Rollout, task: str, seed: int, setting: str, n: int, s: dict, method: str = "rlt",
+                   seed_set: str = "report") -> list[dict]:
+    """Deterministic actor on eval_base's fixed seeds (or the tuning range); nothing stored, no interventions."""
     rows = []
-    for i, es in enumerate(eval_seeds(n, EVAL_SETTING_BASE[setting])):
+    for i, es in enumerate(evaluation_seeds(setting, n, seed_set)):
         row = ro.episode(es, setting, "eval")
         rows.append(episode_row(task, method, seed, i, "eval", row) | {"train_episode": s["episode"],
                     "cum_robot_seconds": s["robot_steps"] * ro.env.dt,
@@ -561,6 +626,12 @@ def summarize_run(result: dict) -> dict:
         t = tr[tr["phase"] == "train"]
         out["train_success_rate"] = float(t["success"].mean()) if len(t) else math.nan
         out["train_interventions"] = int(t["interventions"].sum()) if len(t) else 0
+        if len(t) and "intervention_steps" in t and "critical_steps" in t:
+            # the operator's share of the RL-segment steps, over the run and episode by episode
+            # (the report's intervention rate over training)
+            out["train_intervention_rate"] = float(t["intervention_steps"].sum() / max(1, t["critical_steps"].sum()))
+            out["intervention_rate_by_episode"] = [float(v) for v in
+                                                   t["intervention_steps"] / t["critical_steps"].clip(lower=1)]
         # Online-RL speed as benchmarks/online_speed.py measures it: the training episodes'
         # robot time over their wall time, the learner's in-episode updates included (not an
         # async learner's catch-ups before evaluations and checkpoints, nor DAgger's fine-tuning
