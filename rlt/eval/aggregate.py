@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -83,15 +84,44 @@ def run_eval_files(runs_root: Path | str) -> list[Path]:
 
 
 def finished(eval_file: Path) -> bool:
-    """A run whose metrics.json says it is not done is still training (its Parquet is rewritten
-    at every checkpoint): its last round is not its result, so it is left out."""
+    """A run is finished when its metrics.json (written with eval.parquet at every checkpoint)
+    says `done`. Until then it is still training, or was killed: its last round is not its
+    result, so it is left out. A run without metrics.json never got as far as a checkpoint."""
     m = eval_file.parent / "metrics.json"
-    return not m.exists() or bool(json.loads(m.read_text()).get("done", True))
+    if not m.exists():
+        return False
+    try:
+        return bool(json.loads(m.read_text()).get("done", False))
+    except json.JSONDecodeError:
+        return False
+
+
+@dataclass
+class RunScan:
+    """The online runs found under some roots: finished ones are results, the others are not."""
+
+    finished: list[Path] = field(default_factory=list)  # run folders whose metrics.json says done
+    unfinished: list[Path] = field(default_factory=list)  # still training, killed, or never checkpointed
+
+    def describe_unfinished(self) -> str:
+        return ", ".join(p.as_posix() for p in self.unfinished)
+
+
+def scan_runs(runs_roots: list[Path | str]) -> RunScan:
+    """Every run folder (<root>/<method...>/<task>/<seed>/eval.parquet) under `runs_roots`,
+    split into finished and unfinished runs; missing roots are skipped."""
+    scan = RunScan()
+    for root in runs_roots:
+        if not Path(root).is_dir():
+            continue
+        for p in run_eval_files(root):
+            (scan.finished if finished(p) else scan.unfinished).append(p.parent)
+    return scan
 
 
 def load_eval_rounds(runs_root: Path | str) -> pd.DataFrame:
     """Every evaluation round of every finished online run under `runs_root` (the training curves)."""
-    frames = [pd.read_parquet(p) for p in run_eval_files(runs_root) if finished(p)]
+    frames = [pd.read_parquet(p / "eval.parquet") for p in scan_runs([runs_root]).finished]
     frames = [f for f in frames if len(f)]
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
@@ -190,19 +220,95 @@ def paired_base(df: pd.DataFrame) -> pd.DataFrame:
 
 def training_curves(rounds: pd.DataFrame) -> pd.DataFrame:
     """Per (task, method, setting, train_episode): minutes of critical-phase data so far and the
-    success rate / throughput of that evaluation round, mean over seeds (with the seed count)."""
+    success rate / throughput of that evaluation round, mean over seeds with a Student-t 95%
+    interval over seeds (clipped to the metric's range; lo = hi = mean with one seed) and the
+    seed count."""
+    cols = ["task", "method", "setting", "train_episode", "data_minutes", "success_rate", "success_rate_lo",
+            "success_rate_hi", "throughput_per_10min", "throughput_per_10min_lo", "throughput_per_10min_hi", "seeds"]
     if rounds.empty:
-        return pd.DataFrame(columns=["task", "method", "setting", "train_episode", "data_minutes", "success_rate",
-                                     "throughput_per_10min", "seeds"])
+        return pd.DataFrame(columns=cols)
     per = []
     for (task, method, setting, seed, ep), g in rounds.groupby(["task", "method", "setting", "seed", "train_episode"]):
         per.append({"task": task, "method": method, "setting": setting, "seed": seed, "train_episode": ep,
                     "data_minutes": float(g["cum_critical_seconds"].iloc[0]) / 60.0,
                     "success_rate": float(g["success"].mean()),
                     "throughput_per_10min": throughput_per_10min(g["success"], g["seconds"])})
-    per = pd.DataFrame(per)
-    out = (per.groupby(["task", "method", "setting", "train_episode"])
-              .agg(data_minutes=("data_minutes", "mean"), success_rate=("success_rate", "mean"),
-                   throughput_per_10min=("throughput_per_10min", "mean"), seeds=("seed", "nunique"))
-              .reset_index())
+    rows = []
+    for key, g in pd.DataFrame(per).groupby(["task", "method", "setting", "train_episode"]):
+        row = dict(zip(["task", "method", "setting", "train_episode"], key))
+        row["data_minutes"] = float(g["data_minutes"].mean())
+        for k, hi_max in (("success_rate", 1.0), ("throughput_per_10min", math.inf)):
+            m, lo, hi = mean_ci95(g[k])
+            row[k], row[f"{k}_lo"], row[f"{k}_hi"] = m, max(lo, 0.0), min(hi, hi_max)
+        row["seeds"] = int(g["seed"].nunique())
+        rows.append(row)
+    return pd.DataFrame(rows, columns=cols)
+
+
+# --- what evaluate writes ----------------------------------------------------------------------
+
+
+def summary_nested(summary: pd.DataFrame) -> dict:
+    """summary.json: {task: {setting: {method: every column of the summary row}}}, NaN -> null.
+    The report's tables are rendered from exactly these cells (tests/test_report.py)."""
+    nested: dict = {}
+    for r in summary.astype(object).where(summary.notna(), None).to_dict("records"):
+        nested.setdefault(r.pop("task"), {}).setdefault(r.pop("setting"), {})[r.pop("method")] = r
+    return nested
+
+
+def headline(summary: pd.DataFrame, digits: int = 3) -> dict:
+    """The DVC metrics of the pipeline (reports/metrics/headline.json, what `dvc metrics show`
+    and `dvc exp show` print): per task and setting, each method's mean success rate and
+    throughput per 10 min, rounded; `base` is the base VLA on the seeds the online runs were
+    evaluated on (the paired comparison) where there is one, else on all its episodes."""
+    out: dict = {}
+    for (task, setting), g in summary.groupby(["task", "setting"], sort=True):
+        g = g.set_index("method")
+        cell = {}
+        for method in g.index:
+            if method == "base" and "base_paired" in g.index:
+                continue
+            r = g.loc[method]
+            cell["base" if method == "base_paired" else method] = {
+                "success": round(float(r["success_rate"]), digits),
+                "throughput": round(float(r["throughput_per_10min"]), digits - 2 if digits > 2 else 1)}
+        out.setdefault(task, {})[setting] = cell
     return out
+
+
+class MissingResultsError(ValueError):
+    """evaluate has nothing to aggregate: the message names what is missing and how to make it."""
+
+
+@dataclass
+class Evaluation:
+    """What the evaluate stage writes (reports/metrics/)."""
+
+    episodes: pd.DataFrame  # one row per evaluation episode, base_paired rows included
+    per_seed: pd.DataFrame
+    summary: pd.DataFrame
+    curves: pd.DataFrame  # every evaluation round of every finished run
+    runs: RunScan  # the runs used (finished) and left out (unfinished)
+
+
+def evaluate(base_dir: Path | str, runs_roots: list[Path | str]) -> Evaluation:
+    """Gather the base VLA's evaluation and the final evaluation round of every finished online
+    run under `runs_roots`, and aggregate them. Unfinished runs are left out (listed in
+    `.runs.unfinished`). Raises MissingResultsError when there is no base-VLA evaluation or no
+    finished run at all, naming the folders it searched."""
+    if not list(Path(base_dir).glob("*/episodes.parquet")):
+        raise MissingResultsError(f"no base-VLA evaluation under {Path(base_dir).as_posix()}/<task>/episodes.parquet "
+                                  f"(run the eval_base stage first: dvc repro eval_base)")
+    scan = scan_runs(runs_roots)
+    if not scan.finished:
+        searched = ", ".join(f"{Path(r).as_posix()}/<method...>/<task>/<seed>/" for r in runs_roots)
+        extra = f"; unfinished (metrics.json not done): {scan.describe_unfinished()}" if scan.unfinished else ""
+        raise MissingResultsError(f"no finished online run (eval.parquet + metrics.json with done: true) under "
+                                  f"{searched}{extra}. Run train_online, baselines or ablations first "
+                                  f"(dvc repro train_online), or `rlt grid`")
+    rounds = [r for r in (load_eval_rounds(root) for root in runs_roots if Path(root).is_dir()) if len(r)]
+    episodes = collect_final_episodes(base_dir, runs_roots, rounds)
+    episodes = pd.concat([episodes, paired_base(episodes)], ignore_index=True)
+    curves = training_curves(pd.concat(rounds, ignore_index=True))
+    return Evaluation(episodes, per_seed(episodes), aggregate(episodes), curves, scan)

@@ -10,14 +10,34 @@ import pandas as pd
 from rlt.report import tables
 
 FIGURE_CAPTIONS = {
-    "results_throughput": "Critical-phase throughput per task, base VLA vs RLT (paper Fig. results_throughput).",
-    "results_success": "Success rate per task, critical phase and full task (paper Fig. results_success).",
-    "baseline_comparison": "Baselines vs RLT on Ethernet (paper Fig. baseline_comparison).",
-    "ablation_throughput": "Ethernet throughput at evaluation rounds vs minutes of critical-phase data, RLT and "
-                           "its ablations (paper Fig. ablation_throughput).",
-    "success_during_training": "Ethernet success rate at evaluation rounds during training (paper Fig. placeholder).",
-    "speed": "Critical-phase duration of successful episodes: teleoperator demos vs base VLA vs RLT (paper Fig. speed).",
+    "results_throughput": "Critical-phase throughput (successes per 10 min of robot time) per task: the base VLA on "
+                          "the same evaluation seeds as RLT, and RLT; the ratio over each pair is RLT / that base "
+                          "(the README's ratios use the same rows). Every bar is labelled; a zero is a flat mark on the "
+                          "axis (paper Fig. results_throughput).",
+    "results_success": "Success rate per task in the critical phase and the full task, the base VLA on RLT's "
+                       "evaluation seeds and RLT; hatched: tasks with no RLT run in that setting (the base VLA on "
+                       "all its episodes). Zeros are drawn and labelled (paper Fig. results_success).",
+    "baseline_comparison": "Every method on Ethernet's critical phase; under each name its throughput ratio to the "
+                           "base VLA on the same seeds (the grey bar). The throughput axis ends at 1.35x the tallest "
+                           "bar: an interval reaching above it is clipped there, with its upper end written beside "
+                           "the arrow (paper Fig. baseline_comparison).",
+    "ablation_throughput": "Ethernet throughput at each evaluation round vs minutes of critical-phase data (warmup "
+                           "included), RLT and its ablations; bands: 95% over seeds; dashed: the base VLA on the same "
+                           "seeds (paper Fig. ablation_throughput).",
+    "success_during_training": "Ethernet success rate at each evaluation round vs minutes of critical-phase data, "
+                               "RLT and its ablations; dashed: the base VLA on the same seeds (the paper's "
+                               "\"Success rate evaluation during training for the Ethernet task\").",
+    "learning_curves_success": "Per-task learning curves: success rate at each evaluation round, one panel per task "
+                               "and setting, each method a series (mean over seeds, 95% band where there are "
+                               "several); dashed: the base VLA on the same seeds.",
+    "learning_curves_throughput": "As above, throughput per 10 min (each panel has its own axis).",
+    "speed": "Speed on Ethernet (paper Fig. speed): critical-phase durations of successful episodes, overlaid "
+             "histograms with dashed medians: the teleoperator's demos (green), the base VLA (grey) and RLT "
+             "(yellow), all final evaluation episodes.",
+    "speed_by_task": "The speed histograms of every task.",
 }
+TELEOP_FALLBACK = ("The teleoperator's per-episode durations come from data/demos (not in this checkout when the "
+                   "report was drawn); the green dotted line is the teleop median of reports/demos/<task>.json.")
 
 # What this reproduction does differently from the paper, and why. Kept here, next to the code
 # that writes the report, so that a change of method is a change of this list in the same diff.
@@ -53,33 +73,56 @@ DIFFERENCES = """\
 """
 
 
-def figure_lines(fig_dir: Path, rel_to: Path) -> list[str]:
+def figure_lines(fig_dir: Path, rel_to: Path, teleop_per_episode: bool = True) -> list[str]:
     lines = []
     for name, caption in FIGURE_CAPTIONS.items():
         p = fig_dir / f"{name}.png"
         if p.exists():
+            if name.startswith("speed") and not teleop_per_episode:
+                caption = f"{caption} {TELEOP_FALLBACK}"
             lines += [f"### {name}", "", f"![{name}]({p.relative_to(rel_to).as_posix()})", "", caption, ""]
     return lines
+
+
+def task_lines(tasks_dir: Path, rel_to: Path) -> list[str]:
+    p = tasks_dir / "tasks.png"
+    if not p.exists():
+        return ["_no task stills (run the task_stills stage)_", ""]
+    return [f"![tasks]({p.relative_to(rel_to).as_posix()})", "",
+            "Each task's critical-phase reset (the state RL starts from), from its three cameras (paper Fig. tasks; "
+            "rendered by the task_stills stage).", ""]
 
 
 def video_lines(video_dir: Path, rel_to: Path) -> list[str]:
     gifs = sorted(video_dir.glob("*.gif")) if video_dir.is_dir() else []
     if not gifs:
         return ["_no rollout videos (run the videos stage)_", ""]
-    return [" ".join(f"![{g.stem}]({g.relative_to(rel_to).as_posix()})" for g in gifs), "",
-            "Each GIF is one evaluation episode on the first evaluation seed, base camera, every second frame.", ""]
+    by_task: dict[str, dict[str, Path]] = {}
+    for g in gifs:
+        task, _, policy = g.stem.rpartition("_")
+        by_task.setdefault(task or g.stem, {})[policy] = g
+    lines = ["| task | base VLA | RLT |", "|---|---|---|"]
+    for task, d in sorted(by_task.items()):
+        cells = [f"![{task} {k}]({d[k].relative_to(rel_to).as_posix()})" if k in d else "-" for k in ("base", "rlt")]
+        lines.append(f"| {task} | {cells[0]} | {cells[1]} |")
+    return [*lines, "", "Each GIF is one critical-phase evaluation episode on the first evaluation seed: the base, "
+            "left-wrist and right-wrist cameras side by side, every second control step (25 fps).", ""]
 
 
 def render_readme(summary: pd.DataFrame, report_dir: Path, fig_dir: Path, video_dir: Path,
-                  run_notes: list[str]) -> str:
+                  run_notes: list[str], tasks_dir: Path | None = None, note: str | None = None,
+                  teleop_per_episode: bool = True) -> str:
     lines = [
-        "# Results (generated by `dvc repro report`; do not edit by hand)", "",
-        "Every number below is read from `reports/metrics/` (the `evaluate` stage), which gathers the",
-        "base VLA's evaluation (`eval_base`) and the final evaluation round of every online run on",
-        "the same fixed seeds. Intervals are 95%: Student-t over seeds where a method has >= 2 seeds,",
-        "otherwise a bootstrap over episodes (column *CI over*). *Base VLA* rows appear twice: on all",
-        "its evaluation episodes, and restricted to the seeds the online runs were evaluated on",
-        "(the paired comparison).", "",
+        "# Results (generated by the report stage; do not edit by hand)", "",
+        *([f"> **Note.** {note}", ""] if note else []),
+        "Every number below is read from `reports/metrics/summary.json` (the `evaluate` stage), which",
+        "gathers the base VLA's evaluation (`eval_base`) and the final evaluation round of every finished",
+        "online run on the same fixed seeds. Intervals are 95%: Student-t over seeds where a method has",
+        ">= 2 seeds, otherwise a bootstrap over episodes (column *CI over*). *Base VLA* rows appear twice:",
+        "on all its evaluation episodes, and restricted to the seeds the online runs were evaluated on (the",
+        "paired comparison, which every ratio here and in the figures uses).", "",
+        "## The tasks", "",
+        *task_lines(tasks_dir if tasks_dir is not None else report_dir / "tasks", report_dir),
         "## RLT vs the base VLA", "",
         tables.comparisons(summary), "",
         tables.main_table(summary), "",
@@ -88,7 +131,7 @@ def render_readme(summary: pd.DataFrame, report_dir: Path, fig_dir: Path, video_
         "## Ablations on Ethernet", "",
         tables.ablations_table(summary), "",
         "## Figures", "",
-        *figure_lines(fig_dir, report_dir),
+        *figure_lines(fig_dir, report_dir, teleop_per_episode),
         "## Rollouts: base VLA vs RLT", "",
         *video_lines(video_dir, report_dir),
         "## Runs", "",
@@ -97,8 +140,8 @@ def render_readme(summary: pd.DataFrame, report_dir: Path, fig_dir: Path, video_
         "```",
         "dvc repro            # the whole pipeline on params.yaml (README: wall time)",
         "dvc repro report     # just this report from existing results",
-        "dvc metrics show     # reports/metrics/summary.json and every stage's metrics",
-        "dvc plots show       # training curves (reports/metrics/curves.csv, loss CSVs)",
+        "dvc metrics show     # reports/metrics/headline.json: success and throughput per task and method",
+        "dvc plots show       # learning curves per task (reports/metrics/curves.csv), fine-tune losses",
         "```", "",
         "## What differs from the paper", "",
         DIFFERENCES,

@@ -6,7 +6,7 @@ import math
 
 import pandas as pd
 
-from rlt.report.figures import ABLATIONS, BASELINES, TASK_ORDER, _label
+from rlt.report.figures import ABLATIONS, BASELINES, TASK_ORDER, base_key, label, ratio_text
 
 
 def _ci(r, k: str, fmt: str) -> str:
@@ -19,7 +19,7 @@ def _ci(r, k: str, fmt: str) -> str:
 def _row(r) -> str:
     secs = r["mean_success_seconds"]
     secs = "-" if secs is None or (isinstance(secs, float) and math.isnan(secs)) else f"{secs:.2f}"
-    return (f"| {r['task']} | {r['setting']} | {_label(r['method'])} | {r['seeds']} | {r['episodes']} | "
+    return (f"| {r['task']} | {r['setting']} | {label(r['method'])} | {r['seeds']} | {r['episodes']} | "
             f"{_ci(r, 'success_rate', '.2f')} | {_ci(r, 'throughput_per_10min', '.1f')} | {secs} | {r['ci_over']} |")
 
 
@@ -56,21 +56,19 @@ def ablations_table(summary: pd.DataFrame) -> str:
 
 
 def comparisons(summary: pd.DataFrame) -> str:
-    """RLT vs the base VLA on the same evaluation seeds, per task and setting, in words."""
+    """RLT vs the base VLA on the same evaluation seeds, per task and setting, in words (the same
+    rows and ratio as the results_throughput figure)."""
     lines = []
     for (task, setting), g in summary.groupby(["task", "setting"]):
         g = g.set_index("method")
-        if "rlt" not in g.index:
+        bk = base_key(g)
+        if "rlt" not in g.index or bk is None:
             continue
-        base = g.loc["base_paired"] if "base_paired" in g.index else g.loc["base"] if "base" in g.index else None
-        if base is None:
-            continue
-        r = g.loc["rlt"]
-        ratio = r["throughput_per_10min"] / base["throughput_per_10min"] if base["throughput_per_10min"] > 0 else math.inf
-        ratio_s = "inf (base 0)" if math.isinf(ratio) else f"{ratio:.2f}x"
-        if r["throughput_per_10min"] == 0 and base["throughput_per_10min"] == 0:
-            ratio_s = "n/a (both 0)"
+        r, base = g.loc["rlt"], g.loc[bk]
+        same = f"on the same {int(base['episodes'])} seeds" if bk == "base_paired" else \
+            f"on all {int(base['episodes'])} base episodes"
         lines.append(f"- {task} / {setting}: RLT success {r['success_rate']:.2f} vs base {base['success_rate']:.2f} "
-                     f"on the same {int(base['episodes'])} seeds; throughput {r['throughput_per_10min']:.1f} vs "
-                     f"{base['throughput_per_10min']:.1f} per 10 min ({ratio_s}); {int(r['seeds'])} RLT seeds.")
+                     f"{same}; throughput {r['throughput_per_10min']:.1f} vs {base['throughput_per_10min']:.1f} per "
+                     f"10 min ({ratio_text(r['throughput_per_10min'], base['throughput_per_10min'])}); "
+                     f"{int(r['seeds'])} RLT seeds.")
     return "\n".join(lines) if lines else "_no RLT runs yet_"
