@@ -18,7 +18,8 @@ from rlt.data.demos import write_json
 @click.command()
 @click.option("--params", "params_path", default="params.yaml", show_default=True, type=click.Path(dir_okay=False),
               help="Params file; its generate_demos.tasks lists the tasks to gather.")
-@click.option("--report-dir", default="reports/demos", show_default=True, type=click.Path(file_okay=False))
+@click.option("--report-dir", default="reports/demos", show_default=True, type=click.Path(file_okay=False),
+              help="Reads REPORT_DIR/<task>.json, writes REPORT_DIR/metrics.json.")
 def main(params_path: str, report_dir: str) -> None:
     """Merge reports/demos/<task>.json of all tasks into reports/demos/metrics.json."""
     try:

@@ -24,10 +24,13 @@ from rlt.eval.vla_eval import EvalBaseConfig, evaluate_vla
 
 
 @click.command()
-@click.option("--task", required=True, type=click.Choice(sorted(TASKS)))
-@click.option("--params", "params_path", default="params.yaml", show_default=True, type=click.Path(dir_okay=False))
-@click.option("--vla-dir", default="data/vla", show_default=True, type=click.Path(file_okay=False))
-@click.option("--report-dir", default="reports/base", show_default=True, type=click.Path(file_okay=False))
+@click.option("--task", required=True, type=click.Choice(sorted(TASKS)), help="Task to evaluate on.")
+@click.option("--params", "params_path", default="params.yaml", show_default=True, type=click.Path(dir_okay=False),
+              help="Params file; reads its eval_base section.")
+@click.option("--vla-dir", default="data/vla", show_default=True, type=click.Path(file_okay=False),
+              help="Reads VLA_DIR/<task>.pt.")
+@click.option("--report-dir", default="reports/base", show_default=True, type=click.Path(file_okay=False),
+              help="Writes REPORT_DIR/<task>/episodes.parquet and metrics.json.")
 def main(task: str, params_path: str, vla_dir: str, report_dir: str) -> None:
     """Evaluate the task's fine-tuned VLA (critical-phase and full-task settings)."""
     cfg = load_params(params_path, "eval_base", EvalBaseConfig)

@@ -16,10 +16,14 @@ from rlt.vla.recipes import PretrainConfig, run_pretrain
 
 
 @click.command()
-@click.option("--params", "params_path", default="params.yaml", show_default=True, type=click.Path(dir_okay=False))
-@click.option("--demos", "demo_root", default="data/demos", show_default=True, type=click.Path(file_okay=False))
-@click.option("--out", "out_path", default="data/vla/base.pt", show_default=True, type=click.Path(dir_okay=False))
-@click.option("--report-dir", default="reports/vla", show_default=True, type=click.Path(file_okay=False))
+@click.option("--params", "params_path", default="params.yaml", show_default=True, type=click.Path(dir_okay=False),
+              help="Params file; reads its pretrain_vla section.")
+@click.option("--demos", "demo_root", default="data/demos", show_default=True, type=click.Path(file_okay=False),
+              help="Reads DEMOS/<task>/ for every task in pretrain_vla.tasks.")
+@click.option("--out", "out_path", default="data/vla/base.pt", show_default=True, type=click.Path(dir_okay=False),
+              help="The pretrained VLA checkpoint.")
+@click.option("--report-dir", default="reports/vla", show_default=True, type=click.Path(file_okay=False),
+              help="Writes REPORT_DIR/pretrain.json and pretrain_loss.csv.")
 def main(params_path: str, demo_root: str, out_path: str, report_dir: str) -> None:
     """Pretrain the base VLA with flow matching on every task's demonstrations."""
     cfg = load_params(params_path, "pretrain_vla", PretrainConfig)

@@ -14,22 +14,29 @@ from __future__ import annotations
 
 import click
 
+from _common import LogProgress, load_params, training_episodes
 from rlt.envs.registry import TASKS
+from rlt.rl.online import TrainOnlineConfig
 from rlt.runs import RunError, run_rlt
 
 
 @click.command()
-@click.option("--task", required=True, type=click.Choice(sorted(TASKS)))
-@click.option("--seed", required=True, type=int)
-@click.option("--params", "params_path", default="params.yaml", show_default=True, type=click.Path(dir_okay=False))
-@click.option("--vla-dir", default="data/vla", show_default=True, type=click.Path(file_okay=False))
-@click.option("--warmup-dir", default="data/warmup", show_default=True, type=click.Path(file_okay=False))
-@click.option("--out-dir", default="data/runs/rlt", show_default=True, type=click.Path(file_okay=False))
+@click.option("--task", required=True, type=click.Choice(sorted(TASKS)), help="Task to train on.")
+@click.option("--seed", required=True, type=int, help="Run seed (actor-critic init, batches, exploration).")
+@click.option("--params", "params_path", default="params.yaml", show_default=True, type=click.Path(dir_okay=False),
+              help="Params file; reads its train_online section.")
+@click.option("--vla-dir", default="data/vla", show_default=True, type=click.Path(file_okay=False),
+              help="Reads VLA_DIR/<task>.pt and <task>_rl_token.pt.")
+@click.option("--warmup-dir", default="data/warmup", show_default=True, type=click.Path(file_okay=False),
+              help="Reads WARMUP_DIR/<task>/buffer.pt.")
+@click.option("--out-dir", default="data/runs/rlt", show_default=True, type=click.Path(file_okay=False),
+              help="Writes OUT_DIR/<task>/<seed>/.")
 def main(task: str, seed: int, params_path: str, vla_dir: str, warmup_dir: str, out_dir: str) -> None:
     """Train the RLT actor-critic online on one task with one seed."""
+    episodes = len(load_params(params_path, "train_online", TrainOnlineConfig).schedule(task))
     try:
-        run_rlt(task, seed, params_path, vla_dir=vla_dir, warmup_dir=warmup_dir, out_dir=out_dir,
-                log=lambda m: click.echo(m, err=True))
+        with LogProgress(f"train_online {task}/{seed}", episodes, training_episodes) as log:
+            run_rlt(task, seed, params_path, vla_dir=vla_dir, warmup_dir=warmup_dir, out_dir=out_dir, log=log)
     except RunError as e:
         raise click.ClickException(str(e)) from None
 

@@ -18,19 +18,23 @@ from pathlib import Path
 import click
 import torch
 
-from _common import load_params, require_files, write_json
+from _common import LogProgress, load_params, logged_steps, require_files, write_json
 from rlt.config import to_dict
 from rlt.envs.registry import TASKS
 from rlt.rl.online import TrainOnlineConfig, WarmupConfig, atomic_torch_save, collect_warmup
-from rlt.vla.checkpoint import load_vla_and_rl_token
+from rlt.rl_token.checkpoint import load_vla_and_rl_token
 
 
 @click.command()
-@click.option("--task", required=True, type=click.Choice(sorted(TASKS)))
-@click.option("--params", "params_path", default="params.yaml", show_default=True, type=click.Path(dir_okay=False))
-@click.option("--vla-dir", default="data/vla", show_default=True, type=click.Path(file_okay=False))
-@click.option("--out-dir", default="data/warmup", show_default=True, type=click.Path(file_okay=False))
-@click.option("--report-dir", default="reports/warmup", show_default=True, type=click.Path(file_okay=False))
+@click.option("--task", required=True, type=click.Choice(sorted(TASKS)), help="Task to collect warmup data on.")
+@click.option("--params", "params_path", default="params.yaml", show_default=True, type=click.Path(dir_okay=False),
+              help="Params file; reads its warmup (and train_online.rlt's buffer geometry) section.")
+@click.option("--vla-dir", default="data/vla", show_default=True, type=click.Path(file_okay=False),
+              help="Reads VLA_DIR/<task>.pt and <task>_rl_token.pt.")
+@click.option("--out-dir", default="data/warmup", show_default=True, type=click.Path(file_okay=False),
+              help="Writes OUT_DIR/<task>/buffer.pt.")
+@click.option("--report-dir", default="reports/warmup", show_default=True, type=click.Path(file_okay=False),
+              help="Writes REPORT_DIR/<task>.json.")
 def main(task: str, params_path: str, vla_dir: str, out_dir: str, report_dir: str) -> None:
     """Pre-fill the task's replay buffer with frozen-VLA rollouts."""
     cfg = load_params(params_path, "warmup", WarmupConfig)
@@ -40,7 +44,8 @@ def main(task: str, params_path: str, vla_dir: str, out_dir: str, report_dir: st
     torch.set_num_threads(cfg.threads)
     t0 = time.perf_counter()
     vla, tok = load_vla_and_rl_token(vla_path, tok_path, device="cpu")
-    res = collect_warmup(task, vla, tok, cfg, rlt_cfg, log=lambda m: click.echo(m, err=True))
+    with LogProgress(f"warmup {task}", cfg.steps, logged_steps, unit="step") as log:
+        res = collect_warmup(task, vla, tok, cfg, rlt_cfg, log=log)
     geometry = {k: getattr(rlt_cfg, k) for k in ("chunk", "stride", "gamma")}
     res["params_hash"] = hashlib.sha256(json.dumps(
         {"warmup": to_dict(cfg), "geometry": geometry, "task": task, "vla": res["vla_hash"],

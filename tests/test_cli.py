@@ -156,3 +156,39 @@ def test_rollout_refuses_missing_or_wrong_inputs(checkpoints, tmp_path):
                                  str(checkpoints / "vla/ethernet.pt")])
     assert r.exit_code == 1 and ".gif or .mp4" in r.output
     assert not list(tmp_path.iterdir())  # nothing written
+
+
+# --- stages: help text and progress ------------------------------------------------------------
+
+STAGES = ("generate_demos", "demos_report", "pretrain_vla", "pretrain_resnet", "eval_base", "warmup",
+          "train_online", "ablations", "baselines")
+
+
+@pytest.mark.parametrize("stage", STAGES)
+def test_every_stage_option_has_help(stage):
+    import importlib
+
+    import click
+
+    sys.path.insert(0, str(ROOT / "stages"))
+    main = importlib.import_module(stage).main
+    assert main.help
+    assert [p.name for p in main.params if isinstance(p, click.Option) and not p.help] == []
+
+
+def test_log_progress_follows_the_runs_log_lines():
+    sys.path.insert(0, str(ROOT / "stages"))
+    from _common import logged_step_of, logged_steps, training_episodes
+
+    n = 0
+    for msg in ("train_online ethernet/0: learning starts with 2000 transitions",
+                "train_online ethernet/0 warmup ep 0: success=False steps=600",  # a warmup top-up
+                "train_online ethernet/0 ep 0 [critical]: success=True steps=120",
+                "dsrl ethernet/0 ep 1: success=False steps=600 interventions=2",
+                "pld ethernet/0 probe ep 3: success=False steps=600",
+                "train_online ethernet/0 eval after 2 episodes [critical]: success 1/10"):
+        n = training_episodes(msg, n)
+    assert n == 2
+    assert training_episodes("train_online ethernet/0: resuming data/x.pt at episode 10/20 (ok)", 0) == 10
+    assert logged_steps("warmup ethernet ep 3: success=False steps=612 ...", 100) == 712
+    assert logged_step_of("pretrain_resnet10 step 150/400: loss 2.1", 100) == 150
