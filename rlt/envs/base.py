@@ -32,7 +32,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from rlt.envs import scene  # noqa: E402
-from rlt.envs.geometry import quat_mul, axis_angle_to_quat, quat_conj, quat_rotate  # noqa: E402
+from rlt.envs.geometry import axis_angle_to_quat, quat_conj, quat_mul, quat_rotate, rotation_error  # noqa: E402
 
 ACTION_DIM = 14
 ARM_ACTION_DIM = 7
@@ -66,7 +66,7 @@ class Graspable:
 
     body: str
     side: str
-    radius: float = 0.012  # grasp site within this distance of the object's grasp site
+    radius: float = 0.008  # grasp site within this distance of the object's grasp site when the jaws close
 
 
 class BimanualEnv(gym.Env):
@@ -93,9 +93,30 @@ class BimanualEnv(gym.Env):
         """True once the state is where an operator would hand control to RL."""
         raise NotImplementedError
 
+    # Bodies whose summed contact force is "the force on the part" (damage limits apply to it).
+    force_bodies: tuple[str, ...] = ()
+
+    def damage_check(self) -> str | None:
+        """Called after every control step: a damage reason (e.g. "bent_pins") if the force on the
+        part (`part_force_peak`, N) broke it. Damage ends the episode as a failure."""
+        return None
+
+    def task_failure(self) -> str | None:
+        """A task's unrecoverable states (dropped part, stripped screw, ...): a reason or None."""
+        return None
+
+    def failure_reason(self) -> str | None:
+        """Why the episode has failed (None while it has not): damage, a task rule, or a hand under
+        the table. Every failure has a name, counted in the per-episode rows."""
+        if self.damage is not None:
+            return self.damage
+        if np.any(self.data.xpos[self._hand_ids, 2] < scene.TABLE_HEIGHT - 0.005):
+            return "hand_under_table"
+        return self.task_failure()
+
     def is_failure(self) -> bool:
-        """An unrecoverable state (dropped object, broken part, hand under the table...)."""
-        return bool(np.any(self.data.xpos[self._hand_ids, 2] < scene.TABLE_HEIGHT - 0.005))
+        """An unrecoverable state (damaged or dropped part, hand under the table, ...)."""
+        return self.failure_reason() is not None
 
     def task_state(self) -> dict[str, float]:
         """Privileged scalars for the teleoperator and for logging."""
@@ -126,10 +147,25 @@ class BimanualEnv(gym.Env):
         self._finger_qpos = np.array(
             [[m.jnt_qposadr[m.joint(f"{s}_finger_{f}").id] for f in "ab"] for s in scene.HAND_SIDES]
         )
+        self._hand_dof = np.array([m.jnt_dofadr[m.joint(f"{s}_hand_free").id] for s in scene.HAND_SIDES])
         self._grasp_eq = {}
         for g in self.graspables:
             self._grasp_eq[g.body] = m.equality(f"{g.body}_grasp").id
+        # Geoms whose contact force counts as force on the part (damage, the force in `info`).
+        self._part_geom = np.zeros(m.ngeom, dtype=bool)
+        for body in self.force_bodies:
+            bid = m.body(body).id
+            self._part_geom[m.geom_bodyid == bid] = True
+        n = len(scene.HAND_SIDES)
+        self._target_pos, self._target_quat = np.zeros((n, 3)), np.tile([1.0, 0, 0, 0], (n, 1))
+        self._prev_target_pos, self._prev_target_quat = self._target_pos.copy(), self._target_quat.copy()
+        self._target_vel, self._target_rotvel = np.zeros((n, 3)), np.zeros((n, 3))
+        self._grip = np.zeros(n)  # jaw closure per hand, 0 open .. 1 closed; travels at a finite rate
+        self.part_force = 0.0  # low-passed contact force on the part (N)
+        self.part_force_peak = 0.0  # its peak over the last control step
+        self.damage: str | None = None
         self._renderer = None
+        self._scratch = None  # MjData for what-if checks (pull_out_holds)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
         spaces = {"proprio": gym.spaces.Box(-np.inf, np.inf, (PROPRIO_DIM,), np.float32)}
         if self.config.render:
@@ -163,6 +199,9 @@ class BimanualEnv(gym.Env):
         mujoco.mj_resetData(self.model, self.data)
         for eq in self._grasp_eq.values():
             self.data.eq_active[eq] = 0
+        self._grip[:] = 0.0
+        self.part_force = self.part_force_peak = 0.0
+        self.damage = None
         self._reset_task(setting, self.np_random_task)
         mujoco.mj_forward(self.model, self.data)
         self._sync_targets_to_hands()
@@ -175,9 +214,17 @@ class BimanualEnv(gym.Env):
     def step(self, action):
         action = self._check_action(action)
         self._apply_action(action)
-        for _ in range(scene.N_SUBSTEPS):
+        peak = 0.0
+        decay = scene.TIMESTEP / scene.FORCE_FILTER_S
+        for k in range(scene.N_SUBSTEPS):
+            self._impedance((k + 1) / scene.N_SUBSTEPS)
             mujoco.mj_step(self.model, self.data)
+            self.part_force += decay * (self._contact_force_on_part() - self.part_force)
+            peak = max(peak, self.part_force)
+        self.part_force_peak = peak
         self.step_count += 1
+        if self.damage is None:
+            self.damage = self.damage_check()
         if not self.critical_latched and self.in_critical_phase():
             self.critical_latched = True
         success = self.is_success()
@@ -209,18 +256,60 @@ class BimanualEnv(gym.Env):
         return np.clip(a, -1.0, 1.0)
 
     def _apply_action(self, a: np.ndarray) -> None:
+        """Move each hand's world-frame target by the commanded delta, bounded to lead the measured
+        pose by at most `scene.LEAD_POS` / `scene.LEAD_ROT`; set the grippers' travel direction."""
+        self._prev_target_pos = self._target_pos.copy()
+        self._prev_target_quat = self._target_quat.copy()
         for i, side in enumerate(scene.HAND_SIDES):
             arm = a[i * ARM_ACTION_DIM : (i + 1) * ARM_ACTION_DIM]
             hid = self._hand_ids[i]
-            pos = self.data.xpos[hid].copy()
-            quat = self.data.xquat[hid].copy()
-            mid = self._target_mocap[i]
-            self.data.mocap_pos[mid] = pos + arm[:3] * self.config.max_dpos
-            dq = axis_angle_to_quat(arm[3:6] * self.config.max_drot)
-            self.data.mocap_quat[mid] = quat_mul(dq, quat)
+            pos, quat = self.data.xpos[hid], self.data.xquat[hid]
+            target = self._target_pos[i] + arm[:3] * self.config.max_dpos
+            lead = target - pos
+            n = np.linalg.norm(lead)
+            if n > scene.LEAD_POS:
+                target = pos + lead * (scene.LEAD_POS / n)
+            tq = quat_mul(axis_angle_to_quat(arm[3:6] * self.config.max_drot), self._target_quat[i])
+            rlead = rotation_error(quat, tq)
+            n = np.linalg.norm(rlead)
+            if n > scene.LEAD_ROT:
+                tq = quat_mul(axis_angle_to_quat(rlead * (scene.LEAD_ROT / n)), quat)
+            self._target_pos[i] = target
+            self._target_quat[i] = tq / np.linalg.norm(tq)
+            self.data.mocap_pos[self._target_mocap[i]] = target  # a marker only (group 3): nothing pulls on it
+            self.data.mocap_quat[self._target_mocap[i]] = self._target_quat[i]
             closing = arm[6] > 0.0
-            self.data.ctrl[self._finger_act[i]] = self._finger_closed_width(side) if closing else scene.FINGER_OPEN
+            step = 1.0 / (scene.GRIP_TRAVEL_S * scene.CONTROL_HZ)
+            self._grip[i] = min(1.0, self._grip[i] + step) if closing else max(0.0, self._grip[i] - step)
             self._update_grasp(side, i, closing)
+            held = self._finger_closed_width(side)
+            self.data.ctrl[self._finger_act[i]] = max(held, scene.FINGER_OPEN * (1.0 - self._grip[i]))
+        # Within the control step the targets sweep from the previous to the new pose; their
+        # velocity is the impedance law's feed-forward, so free motion tracks without lag.
+        self._target_vel = (self._target_pos - self._prev_target_pos) * scene.CONTROL_HZ
+        self._target_rotvel = np.stack(
+            [rotation_error(self._prev_target_quat[i], self._target_quat[i]) for i in range(len(scene.HAND_SIDES))]
+        ) * scene.CONTROL_HZ
+
+    def _impedance(self, alpha: float) -> None:
+        """Spring-damper wrench on each hand toward its (interpolated) target, norm-capped like an
+        arm under impedance control: F = K (x* - x) + D (v* - v), |F| <= F_CAP; same for torque."""
+        d = self.data
+        for i in range(len(scene.HAND_SIDES)):
+            hid, dof = self._hand_ids[i], self._hand_dof[i]
+            p_t = self._prev_target_pos[i] + alpha * (self._target_pos[i] - self._prev_target_pos[i])
+            q_t = quat_mul(axis_angle_to_quat(alpha * self._target_rotvel[i] / scene.CONTROL_HZ),
+                           self._prev_target_quat[i])
+            f = scene.K_POS * (p_t - d.xpos[hid]) + scene.D_POS * (self._target_vel[i] - d.qvel[dof : dof + 3])
+            w = d.xmat[hid].reshape(3, 3) @ d.qvel[dof + 3 : dof + 6]  # free joint: local angular velocity
+            t = scene.K_ROT * rotation_error(d.xquat[hid], q_t) + scene.D_ROT * (self._target_rotvel[i] - w)
+            nf, nt = np.linalg.norm(f), np.linalg.norm(t)
+            if nf > scene.F_CAP:
+                f *= scene.F_CAP / nf
+            if nt > scene.T_CAP:
+                t *= scene.T_CAP / nt
+            d.xfrc_applied[hid, :3] = f
+            d.xfrc_applied[hid, 3:] = t
 
     def _finger_closed_width(self, side: str) -> float:
         """Finger opening when closed: the held object's half-width, else fully shut."""
@@ -234,15 +323,37 @@ class BimanualEnv(gym.Env):
         return 0.006
 
     def _update_grasp(self, side: str, i: int, closing: bool) -> None:
+        """The jaws take hold when, closing, they reach `GRIP_HOLD` with the object between them
+        (already-closed jaws swept onto an object do not grasp it), and let go once opened below
+        `GRIP_RELEASE`: a drop takes a few steps of opening, not one."""
+        step = 1.0 / (scene.GRIP_TRAVEL_S * scene.CONTROL_HZ)
+        crossed = closing and self._grip[i] - step < scene.GRIP_HOLD <= self._grip[i]
         for g in self.graspables:
             if g.side != side:
                 continue
             eq = self._grasp_eq[g.body]
-            if closing and not self.data.eq_active[eq]:
+            if crossed and not self.data.eq_active[eq]:
                 if self._grasp_distance(g) < g.radius:
                     self.attach(g.body)
-            elif not closing and self.data.eq_active[eq]:
+            elif self._grip[i] < scene.GRIP_RELEASE and self.data.eq_active[eq]:
                 self.data.eq_active[eq] = 0
+
+    def _contact_force_on_part(self) -> float:
+        """Summed normal force (N) of the contacts on `force_bodies` in the current substep."""
+        d = self.data
+        nc = d.ncon
+        if nc == 0 or not self.force_bodies:
+            return 0.0
+        c = d.contact
+        hit = self._part_geom[c.geom1[:nc]] | self._part_geom[c.geom2[:nc]]
+        total = 0.0
+        for j in np.flatnonzero(hit):
+            adr, dim = c.efc_address[j], c.dim[j]
+            if adr < 0:
+                continue
+            # Pyramidal cone: the normal force is the sum of the 2 (dim - 1) edge forces.
+            total += d.efc_force[adr : adr + (1 if dim == 1 else 2 * (dim - 1))].sum()
+        return float(total)
 
     def _grasp_distance(self, g: Graspable) -> float:
         site = self.data.site_xpos[self._grasp_site[scene.HAND_SIDES.index(g.side)]]
@@ -284,8 +395,14 @@ class BimanualEnv(gym.Env):
 
     def _sync_targets_to_hands(self) -> None:
         for i in range(len(scene.HAND_SIDES)):
-            self.data.mocap_pos[self._target_mocap[i]] = self.data.xpos[self._hand_ids[i]]
-            self.data.mocap_quat[self._target_mocap[i]] = self.data.xquat[self._hand_ids[i]]
+            self._target_pos[i] = self.data.xpos[self._hand_ids[i]]
+            self._target_quat[i] = self.data.xquat[self._hand_ids[i]]
+            self.data.mocap_pos[self._target_mocap[i]] = self._target_pos[i]
+            self.data.mocap_quat[self._target_mocap[i]] = self._target_quat[i]
+        self._prev_target_pos[:] = self._target_pos
+        self._prev_target_quat[:] = self._target_quat
+        self._target_vel[:] = 0.0
+        self._target_rotvel[:] = 0.0
 
     # --- helpers for tasks ----------------------------------------------------------------
     def set_hand_pose(self, side: str, pos, quat=(1.0, 0.0, 0.0, 0.0)) -> None:
@@ -315,6 +432,34 @@ class BimanualEnv(gym.Env):
         self.set_free_body_pose(body, hpos + quat_rotate(hquat, rel_pos), quat_mul(hquat, rel_quat))
         self.attach(body, np.asarray(rel_pos, dtype=float), rel_quat)
         self.data.qpos[self._finger_qpos[scene.HAND_SIDES.index(g.side)]] = self.grasp_width(body)
+        self._grip[scene.HAND_SIDES.index(g.side)] = 1.0
+
+    def pull_out_holds(self, body: str, tip_site: str, force: float, seconds: float, max_rise: float) -> bool:
+        """The retention check of a latched part: in a scratch copy of the state, release every
+        grasp and stop all motion, let it settle, then pull `body` up with a force ramped to
+        `force` N (quasi-static, as a person tugs on a cable) and held, `seconds` in all. True if
+        `tip_site` rose by less than `max_rise` m: the latch (or the contacts' grip) holds it."""
+        m = self.model
+        if self._scratch is None:
+            self._scratch = mujoco.MjData(m)
+        d = self._scratch
+        mujoco.mj_copyData(d, m, self.data)
+        for eq in self._grasp_eq.values():
+            d.eq_active[eq] = 0
+        d.xfrc_applied[:] = 0.0
+        d.qvel[:] = 0.0
+        bid, sid = m.body(body).id, m.site(tip_site).id
+        z0 = d.site_xpos[sid][2]
+        n = int(round(seconds / scene.TIMESTEP))
+        for k in range(n + n // 2):
+            d.xfrc_applied[bid, 2] = force * min(1.0, max(0.0, (k - n // 4) / (n // 2)))
+            mujoco.mj_step(m, d)
+        return bool(d.site_xpos[sid][2] - z0 < max_rise)
+
+    def target_pose(self, side: str) -> tuple[np.ndarray, np.ndarray]:
+        """Where the drive pulls the hand: the commanded (leader) pose, within the lead bound."""
+        i = scene.HAND_SIDES.index(side)
+        return self._target_pos[i].copy(), self._target_quat[i].copy()
 
     def hand_pose(self, side: str) -> tuple[np.ndarray, np.ndarray]:
         hid = self._hand_ids[scene.HAND_SIDES.index(side)]
@@ -373,6 +518,8 @@ class BimanualEnv(gym.Env):
         return {
             "success": self.is_success() if success is None else success,
             "failure": self.is_failure() if failure is None else failure,
+            "failure_reason": self.failure_reason(),
+            "part_force": self.part_force_peak,
             "critical_phase": self.critical_latched,
             "setting": self.setting,
             "step": self.step_count,

@@ -24,6 +24,28 @@ HOME_POS = {"left": (-0.18, 0.0, 0.25), "right": (0.18, 0.0, 0.25)}
 
 # Finger travel (m, per finger) from closed (0) to open.
 FINGER_OPEN = 0.025
+# Jaw travel: full stroke in GRIP_TRAVEL_S. A closing hand takes hold at GRIP_HOLD closure and
+# lets go below GRIP_RELEASE, so a drop takes ~0.2 s of opening, as with a real gripper.
+GRIP_TRAVEL_S = 0.3
+GRIP_HOLD, GRIP_RELEASE = 0.6, 0.3
+
+# The hand drive: an impedance controller (Cartesian spring-damper on each free hand body,
+# applied every substep by BimanualEnv._impedance) toward a world-frame target that the
+# action's delta moves. The target leads the measured pose by at most LEAD_POS / LEAD_ROT
+# (a target further ahead tunnels through thin walls and stores a push that nothing limits);
+# the wrench is norm-capped, so a blocked push saturates at F_CAP however long or hard it is
+# commanded, like an arm under impedance control. Gains: critically damped for the 0.6 kg hand.
+K_POS = 6000.0  # N/m (6 N/mm)
+D_POS = 120.0  # N s/m
+F_CAP = 40.0  # N
+K_ROT = 20.0  # N m/rad
+D_ROT = 0.4  # N m s/rad
+T_CAP = 2.0  # N m
+LEAD_POS = 0.005  # m
+LEAD_ROT = 0.1  # rad
+# The force on a part is low-passed with this time constant before damage limits apply, so a
+# limit reads a force the part feels rather than one substep's constraint impulse.
+FORCE_FILTER_S = 0.01
 
 # Contact parameters for precision fits (DESIGN.md, measured with MuJoCo 4.0.1):
 # stiff solref ~2x timestep, hard solimp, zero margin. Used by the "precise" default class.
@@ -81,10 +103,7 @@ def build_scene_xml(task: TaskXml, image_size: int = 64, name: str = "rlt") -> s
     three 64x64 frames then render in ~1 ms on llvmpipe instead of ~100 ms.
     """
     hands = "".join(_hand_xml(s) for s in HAND_SIDES)
-    welds = "".join(
-        f'<weld name="{s}_drive" body1="{s}_target" body2="{s}_hand" solref="0.01 1" solimp="0.9 0.95 0.001"/>'
-        for s in HAND_SIDES
-    )
+    welds = ""  # the hands are driven by the impedance wrench, not welded to their targets
     actuators = "".join(
         f'<position name="{s}_finger_{f}" joint="{s}_finger_{f}" kp="300" ctrlrange="0 {FINGER_OPEN}"/>'
         for s in HAND_SIDES

@@ -39,13 +39,14 @@ class TeleopConfig:
     pause_prob: float = 0.02  # per-step chance of a short pause in the critical phase
     pause_steps: int = 10  # steps a pause lasts
     gain: float = 1.0  # proportional gain (per-step fraction of the error closed)
+    contact_noise: float = 0.3  # noise scale during contact motions: a person steadies the hand near contact
 
     def __post_init__(self):
         for k in ("free_speed", "contact_speed", "probe_prob", "pause_prob"):
             v = getattr(self, k)
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"teleop.{k} must be in [0, 1], got {v}")
-        for k in ("noise_std", "bias_std", "probe_retreat", "bias_tau", "gain"):
+        for k in ("noise_std", "bias_std", "probe_retreat", "bias_tau", "gain", "contact_noise"):
             if getattr(self, k) < 0:
                 raise ValueError(f"teleop.{k} must be >= 0, got {getattr(self, k)}")
         if self.max_probes < 0 or self.pause_steps < 0:
@@ -143,14 +144,21 @@ class Teleoperator:
         decay = np.exp(-env.dt / max(cfg.bias_tau, 1e-6))
         self.bias = decay * self.bias + np.sqrt(1 - decay**2) * cfg.bias_std * self.rng.standard_normal(self.bias.shape)
         noise = self.bias + cfg.noise_std * self.rng.standard_normal(self.bias.shape)
+        if contact:
+            noise *= cfg.contact_noise
         for i in range(len(HAND_SIDES)):
             noise[i * ARM_ACTION_DIM + 6] = 0.0
         return np.clip(action + noise, -1.0, 1.0).astype(np.float32)
 
     def _servo(self, env: BimanualEnv, side: str, cmd: ArmCommand, critical: bool) -> np.ndarray:
-        """Proportional servo to the commanded pose with a speed limit, in normalized units."""
+        """Proportional servo to the commanded pose with a speed limit, in normalized units.
+
+        It servoes the drive's *target* (the leader pose a person moves), not the measured hand:
+        against an obstacle the hand lags its target, and the push force is the drive's spring
+        on that lag, so a goal 2 mm into a surface presses with ~12 N (scene.K_POS), not more.
+        """
         cfg = self.config
-        pos, quat = env.hand_pose(side)
+        pos, quat = env.target_pose(side)
         speed = cmd.speed if cmd.speed is not None else (cfg.contact_speed if (critical or cmd.contact) else cfg.free_speed)
         a = np.zeros(ARM_ACTION_DIM)
         if cmd.pos is not None:

@@ -75,6 +75,7 @@ class ChargerEnv(BimanualEnv):
     task_name = "charger"
     instruction = "plug the charger into the power strip"
     graspables = (Graspable("plug", "right"),)
+    force_bodies = ("plug",)
 
     def task_xml(self) -> scene.TaskXml:
         face = "0.72 0.72 0.7 1"  # the recessed face reads as shadowed
@@ -204,15 +205,18 @@ class ChargerEnv(BimanualEnv):
         mid = self.prong_tips().mean(axis=0)
         return bool(self.is_grasped("plug") and np.hypot(mid[0], mid[1]) < 0.02 and mid[2] < 0.03)
 
-    def is_failure(self) -> bool:
+    def task_failure(self) -> str | None:
         if self.is_grasped("plug"):
             self.was_grasped = True
-        dropped = self.was_grasped and not self.is_grasped("plug") and not self.is_success()
+        if self.was_grasped and not self.is_grasped("plug") and not self.is_success():
+            return "dropped"
         # A plug knocked over before the grasp cannot be picked up from above again.
         up = quat_rotate(self.body_quat("plug"), [0.0, 0.0, 1.0])[2]
-        toppled = not self.is_grasped("plug") and up < 0.7
-        fallen = self.body_pos("plug")[2] < 0.0
-        return bool(super().is_failure() or dropped or toppled or fallen)
+        if not self.is_grasped("plug") and up < 0.7:
+            return "toppled"
+        if self.body_pos("plug")[2] < 0.0:
+            return "fell"
+        return None
 
     def task_state(self) -> dict[str, float]:
         t = self.prong_tips()

@@ -1,11 +1,21 @@
-"""Ethernet insertion: push a connector into a recessed port, past a spring-loaded latch.
+"""Ethernet insertion: push an 8P8C-like connector into a recessed port until its latch clicks.
 
-Difficulty (paper Sec. V-A): position *and* angle alignment (0.5 mm clearance per side, a
-rectangular section so yaw matters), then a firm, decisive push: a spring latch (a capsule on
-a preloaded slide joint) protrudes into the port and only yields to a push force of several
-newtons. Since the hand's push force is bounded by the commanded step (base.py), a hesitant
-operator stalls on the latch and has to push again; friction on a tilted plug catches on the
-housing.
+Difficulty (paper Sec. V-A), as a real port has it:
+- a tight fit: 0.15 mm clearance per side and a 0.4 mm rounded lead-in, so the entry captures
+  about +-0.55 mm laterally and a couple of degrees of yaw (the section is 12 x 8 mm: a yaw
+  error of delta moves the corners by ~4 mm x delta). At the critical phase the right wrist
+  camera sees the mouth from ~9-11 cm, about 2 mm per pixel at 64 x 64 (0.5 mm at 256): the
+  capture is a fraction of a pixel, so the last millimetre needs the compliance and probing a
+  person uses (`WRIST_MM_PER_PX` below, measured from the camera geometry at the reset);
+- a latch detent: a spring-loaded capsule (5 N preload) protrudes into the port; the plug's
+  side has a notch it clicks into at the seated depth. Passing it takes a decisive push of
+  ~10-20 N; once clicked, the plug resists a pull-out (the success check releases the grasp in
+  a copy of the state and pulls with `PULL_OUT_N` for `PULL_OUT_S`: a plug that is deep but
+  not latched comes out and does not count);
+- damage: the hand's drive is capped at tens of newtons (scene.F_CAP), but impacts and pushes
+  on the housing are not free. A low-passed contact force on the plug over `CRACK_N` breaks the
+  latch ("cracked_latch"); pressing the plug on the rim or the housing, misaligned, over `RIM_N`
+  bends its contacts ("bent_pins"). A blind full-speed plunge does one or the other.
 """
 
 from __future__ import annotations
@@ -15,19 +25,29 @@ import numpy as np
 from rlt.envs import scene
 from rlt.envs.base import BimanualEnv, Graspable
 from rlt.envs.fixtures import recessed_hole_geoms
-from rlt.envs.geometry import euler_to_quat, quat_mul, quat_rotate
+from rlt.envs.geometry import euler_to_quat, quat_rotate
 from rlt.envs.teleop import ArmCommand, Teleoperator
 
 # Connector section (half sizes) and port clearance.
 PLUG_HX, PLUG_HY, PLUG_HZ = 0.006, 0.004, 0.012
-CLEARANCE = 0.0005
+CLEARANCE = 0.00015
+FILLET = 0.0004
 PORT_TOP = 0.05  # port opening height above the table
-PORT_DEPTH = 0.020
-FILLET = 0.001
+SEATED_DEPTH = 0.014  # plug tip this far below the port top = fully home, the latch in its notch
+PORT_DEPTH = SEATED_DEPTH + 0.0003  # the floor stops the plug just past the click
 LATCH_DEPTH = 0.007  # latch axis below the port top
 LATCH_R = 0.0015
-LATCH_PROTRUSION = 0.0009
-SEATED_DEPTH = 0.014  # plug tip this far below the port top = inserted (past the latch)
+LATCH_PROTRUSION = 0.0007  # into the port beyond its +y wall
+LATCH_PRELOAD = 5.0  # N, spring force at rest (against its stop)
+LATCH_K = 3000.0  # N/m
+NOTCH_DEPTH = 0.0008  # into the plug's +y face: deeper than the protrusion, so a clicked latch rests on its stop
+NOTCH_HALF = LATCH_R + 0.0003
+NOTCH_Z = -PLUG_HZ + (SEATED_DEPTH - LATCH_DEPTH)  # notch centre in the plug frame: on the latch when seated
+PULL_OUT_N, PULL_OUT_S = 4.0, 0.1
+PULL_OUT_PLAY = 0.0025  # how far a latched plug may rise under the pull-out force
+CRACK_N = 60.0
+RIM_N = 20.0
+WRIST_MM_PER_PX = 2.0  # at 64 px, right wrist camera to the port mouth at the critical reset
 PORT_CENTER = np.array([0.12, 0.10])
 # The plug is held with its top 5 mm inside the fingers: tip 7.4 cm below the hand origin.
 PLUG_IN_HAND = np.array([0.0, 0.0, -0.05 - PLUG_HZ + 0.005])
@@ -38,12 +58,23 @@ class EthernetEnv(BimanualEnv):
     task_name = "ethernet"
     instruction = "insert the ethernet cable into the port"
     graspables = (Graspable("plug", "right"),)
+    force_bodies = ("plug",)
 
     def task_xml(self) -> scene.TaskXml:
         hole = recessed_hole_geoms("port", PLUG_HX + CLEARANCE, PLUG_HY + CLEARANCE, PORT_DEPTH, 0.008, FILLET,
                                    top=PORT_TOP, rgba="0.9 0.88 0.8 1")
         latch_y = PLUG_HY + CLEARANCE + LATCH_R - LATCH_PROTRUSION
         wx = PLUG_HX + CLEARANCE + 0.008
+        # The plug's +y face: a notch between a lower and an upper land, over the core box.
+        core_hy = PLUG_HY - NOTCH_DEPTH / 2
+        land_y = PLUG_HY - NOTCH_DEPTH / 2
+        lo_top, hi_bot = NOTCH_Z - NOTCH_HALF, NOTCH_Z + NOTCH_HALF
+        lands = (
+            f'<geom name="plug_land_lo" type="box" class="object" rgba="0.1 0.45 0.85 1" mass="0.001" '
+            f'pos="0 {land_y} {(-PLUG_HZ + lo_top) / 2}" size="{PLUG_HX} {NOTCH_DEPTH / 2} {(lo_top + PLUG_HZ) / 2}"/>'
+            f'<geom name="plug_land_hi" type="box" class="object" rgba="0.1 0.45 0.85 1" mass="0.001" '
+            f'pos="0 {land_y} {(hi_bot + PLUG_HZ) / 2}" size="{PLUG_HX} {NOTCH_DEPTH / 2} {(PLUG_HZ - hi_bot) / 2}"/>'
+        )
         worldbody = f"""
     <body name="port" pos="{PORT_CENTER[0]} {PORT_CENTER[1]} 0">
       <geom name="port_base" type="box" class="fixture" rgba="0.3 0.3 0.35 1"
@@ -51,11 +82,14 @@ class EthernetEnv(BimanualEnv):
       {hole}
       <site name="port_mouth" pos="0 0 {PORT_TOP}" size="0.002" rgba="0 1 0 0.5" group="3"/>
       <body name="latch" pos="0 {latch_y} {PORT_TOP - LATCH_DEPTH}">
-        <!-- Stiff enough that only a decisive push passes: with the hand drive measured at ~120 N/mm
-             of lead, commanded steps <= 0.5 of max stall on it and >= 0.8 pass (seed 3, no noise).
-             The armature keeps the stiff spring stable at the 2 ms timestep. -->
-        <joint name="latch" type="slide" axis="0 1 0" range="0 0.002" stiffness="45000" springref="-0.002" damping="20" armature="0.5" solreflimit="0.004 1"/>
-        <geom name="latch" type="capsule" class="fixture" fromto="{-PLUG_HX} 0 0 {PLUG_HX} 0 0" size="{LATCH_R}" rgba="0.9 0.6 0.1 1" mass="0.005"/>
+        <!-- Rests against its stop at q = 0 with LATCH_PRELOAD; a plug's land pushes it out (q > 0).
+             Low friction (a smooth plastic tab): the contact normal on the land's edge is ~30 deg
+             off vertical, inside a 0.6 friction cone, so a high friction would jam instead of click.
+             The armature keeps the spring stable at the 2 ms timestep. -->
+        <joint name="latch" type="slide" axis="0 1 0" range="0 0.002" stiffness="{LATCH_K}"
+               springref="{-LATCH_PRELOAD / LATCH_K}" damping="5" armature="0.05" solreflimit="0.004 1"/>
+        <geom name="latch" type="capsule" class="fixture" fromto="{-PLUG_HX} 0 0 {PLUG_HX} 0 0" size="{LATCH_R}"
+              rgba="0.9 0.6 0.1 1" mass="0.005" friction="0.15 0.005 0.0001"/>
       </body>
     </body>
     <body name="stand" pos="-0.02 -0.08 0">
@@ -63,8 +97,8 @@ class EthernetEnv(BimanualEnv):
     </body>
     <body name="plug" pos="-0.02 -0.08 {STAND_TOP + PLUG_HZ}">
       <freejoint name="plug_free"/>
-      <geom name="plug" type="box" class="object" size="{PLUG_HX} {PLUG_HY} {PLUG_HZ}" rgba="0.1 0.45 0.85 1" mass="0.02"/>
-      <geom name="plug_clip" type="box" class="object" pos="0 {-PLUG_HY - 0.0008} 0.004" size="0.003 0.0008 0.006" rgba="0.1 0.3 0.7 1" mass="0.001" contype="0" conaffinity="0"/>
+      <geom name="plug" type="box" class="object" pos="0 {-NOTCH_DEPTH / 2} 0" size="{PLUG_HX} {core_hy} {PLUG_HZ}" rgba="0.1 0.45 0.85 1" mass="0.02"/>
+      {lands}
       <geom name="cable" type="capsule" fromto="0 0 {PLUG_HZ} 0 0 {PLUG_HZ + 0.03}" size="0.003" rgba="0.2 0.4 0.9 1" contype="0" conaffinity="0" mass="0.001"/>
       <site name="plug_grasp" pos="0 0 {PLUG_HZ - 0.005}" size="0.002" group="3"/>
       <site name="plug_tip" pos="0 0 {-PLUG_HZ}" size="0.002" group="3"/>
@@ -82,12 +116,14 @@ class EthernetEnv(BimanualEnv):
         m.body_pos[m.body("port").id, :2] = self.port_xy
         m.body_quat[m.body("port").id] = euler_to_quat(0, 0, self.port_yaw)
         self.set_hand_pose("left", scene.HOME_POS["left"])
+        self._success_cache = (-1, False)
         if setting == "critical":
-            # Just before insertion: plug held above the port, a few mm and degrees off.
+            # Where the critical phase starts: plug held 3-5 cm above the port, up to 1.5 cm and
+            # 0.15 rad off; a careful operator then takes a few hundred steps to seat it.
             yaw = self.port_yaw + rng.uniform(-0.15, 0.15)
             tilt = rng.uniform(-0.05, 0.05, 2)
             q = euler_to_quat(tilt[0], tilt[1], yaw)
-            tip_target = np.array([*self.port_xy + rng.uniform(-0.006, 0.006, 2), PORT_TOP + rng.uniform(0.015, 0.03)])
+            tip_target = np.array([*self.port_xy + rng.uniform(-0.015, 0.015, 2), PORT_TOP + rng.uniform(0.03, 0.05)])
             hand_pos = tip_target - quat_rotate(q, PLUG_IN_HAND + np.array([0, 0, -PLUG_HZ]))
             self.set_hand_pose("right", hand_pos, q)
             in_hand = PLUG_IN_HAND + np.array([rng.uniform(-0.002, 0.002), rng.uniform(-0.001, 0.001), 0])
@@ -110,19 +146,44 @@ class EthernetEnv(BimanualEnv):
         d = tip - mouth
         return np.array([c * d[0] - s * d[1], s * d[0] + c * d[1], d[2]])
 
-    def is_success(self) -> bool:
+    def _seated(self) -> bool:
         p = self.plug_tip_in_port()
-        return bool(p[2] < -SEATED_DEPTH and abs(p[0]) < PLUG_HX and abs(p[1]) < PLUG_HY)
+        return bool(p[2] < -(SEATED_DEPTH - 0.0005) and abs(p[0]) < PLUG_HX and abs(p[1]) < PLUG_HY)
+
+    def is_success(self) -> bool:
+        if self._success_cache[0] == self.step_count:
+            return self._success_cache[1]
+        # A latched plug rises by the notch's play (~1.5 mm) and stops; an unlatched one comes out.
+        ok = self._seated() and self.pull_out_holds("plug", "plug_tip", PULL_OUT_N, PULL_OUT_S, PULL_OUT_PLAY)
+        self._success_cache = (self.step_count, ok)
+        return ok
 
     def in_critical_phase(self) -> bool:
         p = self.plug_tip_in_port()
-        return bool(self.is_grasped("plug") and np.hypot(p[0], p[1]) < 0.02 and p[2] < 0.035)
+        return bool(self.is_grasped("plug") and np.hypot(p[0], p[1]) < 0.025 and p[2] < 0.055)
 
-    def is_failure(self) -> bool:
+    def damage_check(self) -> str | None:
+        if self.part_force_peak > CRACK_N:
+            return "cracked_latch"
+        p = self.plug_tip_in_port()
+        # Outside the opening (beyond the lead-in) with the tip at the mouth: on the rim or housing.
+        x = quat_rotate(self.body_quat("plug"), [1.0, 0.0, 0.0])
+        yaw = np.arctan2(x[1], x[0]) - self.port_yaw
+        c, s = abs(np.cos(yaw)), abs(np.sin(yaw))
+        outside = (abs(p[0]) + PLUG_HX * c + PLUG_HY * s > PLUG_HX + CLEARANCE + FILLET
+                   or abs(p[1]) + PLUG_HX * s + PLUG_HY * c > PLUG_HY + CLEARANCE + FILLET)
+        if outside and -0.002 < p[2] < 0.002 and self.part_force_peak > RIM_N:
+            return "bent_pins"
+        return None
+
+    def task_failure(self) -> str | None:
         if self.is_grasped("plug"):
             self.was_grasped = True
-        dropped = self.was_grasped and not self.is_grasped("plug") and not self.is_success()
-        return bool(super().is_failure() or dropped or self.site_pos("plug_tip")[2] < -0.01)
+        if self.was_grasped and not self.is_grasped("plug") and not self.is_success():
+            return "dropped"
+        if self.site_pos("plug_tip")[2] < -0.01:
+            return "fell"
+        return None
 
     def task_state(self) -> dict[str, float]:
         p = self.plug_tip_in_port()
@@ -131,11 +192,20 @@ class EthernetEnv(BimanualEnv):
 
 
 class EthernetTeleop(Teleoperator):
-    """Grasp, carry above the port, align yaw, descend slowly, then push past the latch."""
+    """Grasp, carry above the port, align position and yaw, press in gently, then push through
+    the latch. Like a person it feels the plug stop: stopped on the rim it backs off and
+    re-aligns; stopped on the latch it gives one decisive push."""
+
+    ALIGN_TOL = 0.0003  # m: lateral error at which it starts into the mouth
+    YAW_TOL = 0.02  # rad
+    GENTLE = 0.0015  # m: how far below the plug it aims while sliding in (~9 N if blocked)
+    PUSH = 0.0035  # m: the decisive push on the latch (~21 N)
+    FINE_SPEED = 0.1  # fraction of the max step for the final alignment over the mouth
 
     def task_reset(self) -> None:
         self.stall = 0
         self.pushing = 0
+        self.backoff = 0
 
     def _hand_pose_for_tip(self, env: EthernetEnv, tip_xyz) -> tuple[np.ndarray, np.ndarray]:
         """Hand pose putting the plug tip at `tip_xyz`, the plug aligned with the port."""
@@ -146,6 +216,11 @@ class EthernetTeleop(Teleoperator):
     def contact_reached(self, env: EthernetEnv) -> bool:
         return bool(env.plug_tip_in_port()[2] < 0.003)
 
+    @staticmethod
+    def _yaw_error(env: EthernetEnv) -> float:
+        x = quat_rotate(env.body_quat("plug"), [1.0, 0.0, 0.0])
+        return float((np.arctan2(x[1], x[0]) - env.port_yaw + np.pi) % (2 * np.pi) - np.pi)
+
     def arm_commands(self, env: EthernetEnv) -> dict[str, ArmCommand]:
         left = ArmCommand(pos=np.array(scene.HOME_POS["left"]), quat=np.array([1.0, 0, 0, 0]))
         mouth = np.array([*env.port_xy, PORT_TOP])
@@ -154,26 +229,41 @@ class EthernetTeleop(Teleoperator):
             hand_q = env.body_quat("plug")
             hand_target = grasp + np.array([0, 0, 0.05])
             pos, _ = env.hand_pose("right")
-            close = np.linalg.norm(env.site_pos("right_grasp") - grasp) < 0.006
-            above = np.linalg.norm((pos - hand_target)[:2]) < 0.004
+            close = np.linalg.norm(env.site_pos("right_grasp") - grasp) < 0.004
+            above = np.linalg.norm((pos - hand_target)[:2]) < 0.003
             target = hand_target if above else hand_target + np.array([0, 0, 0.04])
             return {"left": left, "right": ArmCommand(pos=target, quat=hand_q, grip=1.0 if close else -1.0)}
         p = env.plug_tip_in_port()
         lateral = np.hypot(p[0], p[1])
-        if p[2] > 0.004 or lateral > 0.0015:
-            # Align above the mouth, then descend; realign (back off) if off-centre near contact.
-            hover = 0.02 if lateral > 0.004 else 0.002
-            pos, q = self._hand_pose_for_tip(env, mouth + np.array([0, 0, hover]))
-            near = p[2] < 0.03
-            return {"left": left, "right": ArmCommand(pos=pos, quat=q, grip=1.0, contact=near)}
-        # Inside the mouth: push down. A human pushes gently, stalls on the latch, then pushes hard.
-        pos, q = self._hand_pose_for_tip(env, mouth + np.array([0, 0, -SEATED_DEPTH - 0.004]))
-        moving = np.linalg.norm(env.data.qvel[env.model.jnt_dofadr[env.model.joint("plug_free").id]:][:3]) > 0.004
+        moving = np.linalg.norm(env.data.qvel[env.model.jnt_dofadr[env.model.joint("plug_free").id]:][:3]) > 0.003
         self.stall = 0 if moving else self.stall + 1
-        if self.stall > 15 and self.pushing == 0:
-            self.pushing = 25
-        speed = None
+        aligned = lateral < self.ALIGN_TOL and abs(self._yaw_error(env)) < self.YAW_TOL
+        if self.backoff > 0:
+            # Felt the plug stop on the rim: lift off it, then realign.
+            self.backoff -= 1
+            pos, q = self._hand_pose_for_tip(env, mouth + np.array([0, 0, 0.004]))
+            return {"left": left, "right": ArmCommand(pos=pos, quat=q, grip=1.0, contact=True)}
+        in_mouth = p[2] < -0.001 and lateral < 0.002
+        if not in_mouth and not (aligned and p[2] < 0.003):
+            # Above the mouth: align over it (from 2 cm up when far off), then come down to 1.5 mm.
+            hover = 0.02 if lateral > 0.004 else 0.0015
+            pos, q = self._hand_pose_for_tip(env, mouth + np.array([0, 0, hover]))
+            if p[2] < 0.001 and self.stall > 5:
+                self.backoff, self.stall = 10, 0
+            fine = p[2] < 0.01 and lateral < 0.004  # the last millimetres: slow and careful
+            return {"left": left, "right": ArmCommand(pos=pos, quat=q, grip=1.0, contact=p[2] < 0.03,
+                                                      speed=self.FINE_SPEED if fine else None)}
+        # In the mouth (or aligned at it): aim just below the plug, so that a jam presses gently.
+        depth = -p[2]
+        if self.stall > 15 and self.pushing == 0 and depth > 0.002:
+            self.pushing = 25  # stopped on the latch: one decisive push
         if self.pushing > 0:
             self.pushing -= 1
-            speed = 0.9
-        return {"left": left, "right": ArmCommand(pos=pos, quat=q, grip=1.0, contact=True, speed=speed)}
+            goal = depth + self.PUSH
+        else:
+            if self.stall > 20 and depth <= 0.002:
+                self.backoff, self.stall = 10, 0  # jammed at the entry: back off and realign
+            goal = depth + self.GENTLE
+        goal = min(goal, SEATED_DEPTH + self.PUSH)
+        pos, q = self._hand_pose_for_tip(env, mouth - np.array([0, 0, goal]))
+        return {"left": left, "right": ArmCommand(pos=pos, quat=q, grip=1.0, contact=True, speed=1.0)}

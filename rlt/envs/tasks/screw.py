@@ -345,12 +345,16 @@ class ScrewEnv(BimanualEnv):
         return bool(self.is_grasped("driver")
                     and np.linalg.norm(self.site_pos("driver_tip") - self.socket_pos()) < 0.02)
 
-    def is_failure(self) -> bool:
+    def task_failure(self) -> str | None:
         if self.is_grasped("driver"):
             self.was_grasped = True
-        dropped = self.was_grasped and not self.is_grasped("driver") and not self.is_success()
-        stripped = self.cam_outs >= MAX_CAMOUTS
-        return bool(super().is_failure() or dropped or stripped or self.site_pos("driver_tip")[2] < -0.01)
+        if self.was_grasped and not self.is_grasped("driver") and not self.is_success():
+            return "dropped"
+        if self.cam_outs >= MAX_CAMOUTS:
+            return "stripped"
+        if self.site_pos("driver_tip")[2] < -0.01:
+            return "fell"
+        return None
 
     def task_state(self) -> dict[str, float]:
         lateral, height = self.tip_in_screw()

@@ -275,16 +275,19 @@ class ZipTieEnv(BimanualEnv):
         tip = self.tip_in_slot_frame()
         return bool(self.is_grasped("head") and self.is_grasped("tail") and np.linalg.norm(tip) < 0.02)
 
-    def is_failure(self) -> bool:
+    def task_failure(self) -> str | None:
         for b in ("head", "tail"):
             if self.is_grasped(b):
                 self.was_grasped[b] = True
-        dropped = any(self.was_grasped[b] and not self.is_grasped(b) for b in ("head", "tail"))
-        fell = min(self.body_pos("head")[2], self.site_pos("tail_tip")[2]) < -0.01
+        if any(self.was_grasped[b] and not self.is_grasped(b) for b in ("head", "tail")):
+            return "dropped"
+        if min(self.body_pos("head")[2], self.site_pos("tail_tip")[2]) < -0.01:
+            return "fell"
         # A tail bent against its joint limit above the slot is kinked for good (a real nylon strap
         # creases); the limit is far beyond what a hanging or gently pushed tail reaches.
-        kinked = bool(np.max(np.abs(self.data.qpos[self._bend_qadr])) > BEND_RANGE - 0.05)
-        return bool(super().is_failure() or dropped or fell or kinked)
+        if np.max(np.abs(self.data.qpos[self._bend_qadr])) > BEND_RANGE - 0.05:
+            return "kinked"
+        return None
 
     def task_state(self) -> dict[str, float]:
         tip = self.tip_in_slot_frame()
