@@ -69,6 +69,7 @@ def results(tmp_path):
             d = root / "ethernet" / str(seed)
             d.mkdir(parents=True)
             pd.DataFrame(_eval_rows("ethernet", method, seed)).to_parquet(d / "eval.parquet")
+            (d / "metrics.json").write_text(json.dumps({"done": True}))
     return tmp_path
 
 
@@ -93,22 +94,73 @@ def test_collect_and_aggregate(results):
 
 
 def test_every_figure_renders_from_synthetic_tables(results):
+    """Every figure draws from full tables and says "no data" on empty ones (what it draws is
+    checked in tests/test_figures.py)."""
     roots = [results / "data/runs/rlt", results / "data/runs/ablations", results / "data/runs/baselines"]
     ep = collect_final_episodes(results / "reports/base", roots)
     rounds = pd.concat([pd.read_parquet(p) for p in sorted((results / "data/runs").glob("**/eval.parquet"))])
     curves = training_curves(rounds)
     assert set(curves["train_episode"]) == {5, 10} and (curves["seeds"] == 2).all()
     assert curves["data_minutes"].tolist()[:2] == pytest.approx([2.5, 5.0])
+    # the band over seeds is the t interval of the per-seed values, clipped to [0, 1]
+    r = curves[(curves.method == "rlt") & (curves.train_episode == 10)].iloc[0]
+    per = [rounds[(rounds.method == "rlt") & (rounds.seed == s) & (rounds.train_episode == 10)]["success"].mean()
+           for s in (0, 1)]
+    m, lo, hi = mean_ci95(per)
+    assert (r["success_rate"], r["success_rate_lo"], r["success_rate_hi"]) == pytest.approx((m, max(lo, 0), min(hi, 1)))
     durations = pd.DataFrame({"task": ["ethernet"] * 3, "source": ["teleop", "base", "rlt"],
                               "critical_seconds": [3.0, 6.0, 4.0]})
-    tables = {"summary": aggregate(ep), "curves": curves, "durations": durations}
-    empty = {"summary": aggregate(ep.iloc[0:0]) if len(ep.iloc[0:0]) else pd.DataFrame(
-        columns=["task", "method", "setting"]), "curves": curves.iloc[0:0], "durations": durations.iloc[0:0]}
+    tables = {"summary": aggregate(pd.concat([ep, paired_base(ep)])), "curves": curves, "durations": durations}
+    empty = {"summary": pd.DataFrame(columns=["task", "method", "setting"]), "curves": curves.iloc[0:0],
+             "durations": durations.iloc[0:0]}
     for name, make in FIGURES.items():
-        for t in (tables, empty):
-            fig = make(t)
-            assert fig.axes, name
-            plt.close(fig)
+        fig = make(tables)  # the synthetic tables have no full-task rows: that panel alone is empty
+        blank = [any(t.get_text().startswith("no data") for t in ax.texts) for ax in fig.axes]
+        assert not all(blank) and sum(blank) <= 1, name
+        plt.close(fig)
+        fig = make(empty)
+        assert any(t.get_text().startswith("no data") for ax in fig.axes for t in ax.texts), name
+        plt.close(fig)
+
+
+def _table_rows(markdown: str) -> list[list[str]]:
+    """The body rows of every results table in the README (cells stripped)."""
+    rows = []
+    for line in markdown.splitlines():
+        if line.startswith("| ") and not line.startswith("| task |") and not line.startswith("|---"):
+            cells = [c.strip() for c in line.strip().strip("|").split("|")]
+            if len(cells) == 9:
+                rows.append(cells)
+    return rows
+
+
+def assert_tables_equal_summary_json(readme: str, summary: dict) -> int:
+    """Every cell of every results table equals summary.json's value, formatted as the table
+    does; every summary.json row of the tables' tasks/methods appears. Returns the rows checked."""
+    from rlt.report.figures import METHOD_LABELS
+
+    by_label = {v: k for k, v in METHOD_LABELS.items()}
+    rows = _table_rows(readme)
+    assert rows, "no table rows in the README"
+
+    def ci(r, k, fmt):
+        return "-" if r[k] is None else f"{r[k]:{fmt}} [{r[k + '_lo']:{fmt}}, {r[k + '_hi']:{fmt}}]"
+
+    for task, setting, method, seeds, episodes, succ, thr, secs, ci_over in rows:
+        r = summary[task][setting][by_label[method]]
+        assert int(seeds) == r["seeds"] and int(episodes) == r["episodes"], (task, setting, method)
+        assert succ == ci(r, "success_rate", ".2f"), (task, setting, method)
+        assert thr == ci(r, "throughput_per_10min", ".1f"), (task, setting, method)
+        assert secs == ("-" if r["mean_success_seconds"] is None else f"{r['mean_success_seconds']:.2f}")
+        assert ci_over == r["ci_over"]
+    in_tables = {(t, s, by_label[m]) for t, s, m, *_ in rows}
+    rlt_methods = {"base", "base_paired", "rlt"}
+    for task, by_s in summary.items():
+        for setting, by_m in by_s.items():
+            for method in by_m:
+                if method in rlt_methods:  # the main table has every task's base and RLT rows
+                    assert (task, setting, method) in in_tables, (task, setting, method)
+    return len(rows)
 
 
 def test_evaluate_and_report_stages(results, monkeypatch):
@@ -130,6 +182,22 @@ def test_evaluate_and_report_stages(results, monkeypatch):
     assert {p.stem for p in (results / "reports/figures").glob("*.png")} == set(FIGURES)
     text = (results / "reports/README.md").read_text()
     assert "RLT (ours)" in text and "What differs from the paper" in text
+    assert "placeholder" not in text.lower()
+    # the report's tables are summary.json, cell by cell
+    assert assert_tables_equal_summary_json(text, summary) >= 5
+    # and its ratio sentence uses the paired base, as the figure does
+    s = summary["ethernet"]["critical"]
+    ratio = s["rlt"]["throughput_per_10min"] / s["base_paired"]["throughput_per_10min"]
+    assert f"({ratio:.2f}x)" in text
+
+
+def test_committed_report_tables_equal_committed_summary_json():
+    """reports/README.md as committed shows exactly reports/metrics/summary.json."""
+    readme, summary = ROOT / "reports/README.md", ROOT / "reports/metrics/summary.json"
+    if not readme.exists() or not summary.exists():
+        pytest.skip("no committed report")
+    assert assert_tables_equal_summary_json(readme.read_text(), json.loads(summary.read_text())) > 0
+    assert "placeholder" not in readme.read_text().lower()
 
 
 def test_evaluate_without_base_fails_clearly(tmp_path, monkeypatch):

@@ -84,6 +84,9 @@ def test_pretraining_loss_decreases_and_is_deterministic(demo_root):
     assert len(hist["top1_features"]) == len(hist["eval_step"]) == 3 and hist["eval_step"] == [0, 15, 30]
     assert all(0.0 <= v <= 1.0 for v in hist["top1_features"] + hist["top1_projection"])
     assert hist["top1_features_final"] == hist["top1_features"][-1] and hist["chance_top1"] == 1 / 16
+    # the learned features retrieve held-out views above chance (measured: 0.125-0.19 vs 1/16)
+    assert hist["top1_features_final"] > hist["chance_top1"]
+    assert max(hist["top1_features"]) >= 2 * hist["chance_top1"]
     assert not model.training and not any(p.requires_grad for p in model.parameters())
     # same seed, same data -> the same weights
     train, held, _ = load_demo_frames([demo_root], cfg)
@@ -91,6 +94,20 @@ def test_pretraining_loss_decreases_and_is_deterministic(demo_root):
     images = np.concatenate([train, render_random_scenes(["ethernet"], cfg)])
     again, _ = pretrain_on_images(images, held, cfg, log=lambda m: None)
     assert state_dict_hash(again.state_dict()) == state_dict_hash(model.state_dict())
+
+
+def test_retrieval_top1_is_one_on_identical_views_and_zero_on_mismatched_ones():
+    """The metric the pretraining test compares with chance can fail: own views are found, a
+    derangement of the second views is never matched."""
+    from rlt.vision.pretrain import ProjectionHead, retrieval_top1
+
+    torch.manual_seed(0)
+    enc = ResNet10(ResNet10Config(width=8, image_size=SIZE))
+    head = ProjectionHead(enc.feature_dim, 16, 8)
+    imgs = torch.randint(0, 255, (16, SIZE, SIZE, 3), dtype=torch.uint8)
+    assert retrieval_top1(enc, head, (imgs, imgs)) == {"features": 1.0, "projection": 1.0}
+    shifted = torch.roll(imgs, 1, dims=0)  # view i's partner sits at i + 1
+    assert retrieval_top1(enc, head, (imgs, shifted)) == {"features": 0.0, "projection": 0.0}
 
 
 def test_save_load_round_trip_is_bit_identical(tmp_path):
