@@ -192,3 +192,34 @@ def test_log_progress_follows_the_runs_log_lines():
     assert training_episodes("train_online ethernet/0: resuming data/x.pt at episode 10/20 (ok)", 0) == 10
     assert logged_steps("warmup ethernet ep 3: success=False steps=612 ...", 100) == 712
     assert logged_step_of("pretrain_resnet10 step 150/400: loss 2.1", 100) == 150
+
+
+# --- the front page --------------------------------------------------------------------------
+
+
+def test_readme_opens_with_the_two_commands_and_ci_runs_the_second():
+    lines = (ROOT / "README.md").read_text().splitlines()
+    assert lines[0].strip() == "pip install -e . && python -m rlt.repro -j 2"
+    assert lines[1].startswith("pip install -e ") and lines[1].strip().endswith("&& pytest")
+    ci = [x.strip() for x in (ROOT / ".ci/run").read_text().splitlines()]
+    assert lines[1].strip() in ci  # CI runs exactly the README's test command
+    assert "[test,ray]" in lines[1]  # so tests/test_grid.py's Ray cluster test runs in CI
+    assert (ROOT / "README.md").stat().st_size < 12_000
+
+
+# Pages other sessions are writing; drop a name here once its page is committed.
+PENDING_PAGES = {"docs/tasks.md", "docs/rl.md"}
+
+
+@pytest.mark.parametrize("page", ["README.md", *sorted(str(p.relative_to(ROOT)) for p in (ROOT / "docs").glob("*.md"))])
+def test_relative_links_resolve(page):
+    import re
+
+    text = (ROOT / page).read_text()
+    for target in re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", text):
+        if "://" in target:
+            continue
+        path = ((ROOT / page).parent / target).resolve()
+        if str(path.relative_to(ROOT)) in PENDING_PAGES:
+            continue
+        assert path.exists(), f"{page}: link to {target} does not resolve"
