@@ -21,11 +21,12 @@ import yaml
 from click.testing import CliRunner
 
 from rlt.rl.interventions import InterventionConfig, InterventionRule
-from rlt.rl.online import (RunInterrupted, TrainOnlineConfig, load_checkpoint, make_rollout, run_config,
-                           train_online, with_images)
+from rlt.rl.online import (RunInterrupted, TrainOnlineConfig, evaluation_seeds, load_checkpoint, make_rollout,
+                           run_config, train_online, with_images)
 from rlt.rl.replay import ChunkReplayBuffer
 from rlt.rl_token.model import RLToken, RLTokenConfig
-from rlt.vla.checkpoint import load_vla_and_rl_token, save_rl_token, save_vla
+from rlt.rl_token.checkpoint import load_vla_and_rl_token, save_rl_token
+from rlt.vla.checkpoint import save_vla
 from rlt.vla.model import make_vla
 from rlt.vla.policy import obs_to_batch
 
@@ -39,7 +40,8 @@ TINY_TOKEN = {"width": 32, "token_dim": 16, "n_heads": 2, "enc_layers": 1, "dec_
 TINY_RLT = {"hidden_dims": [32, 32], "batch_size": 32, "beta": 5.0, "utd_ratio": 1, "replay_capacity": 5000,
             "warmup_steps": 60}
 TINY_RUN = {"rlt": TINY_RLT, "episodes_critical": 4, "initial_updates": 200, "eval_every": 2, "eval_episodes": 1,
-            "checkpoint_every": 2, "interventions": {"patience_chunks": 2, "takeover_chunks": 2},
+            "final_eval_episodes": 2, "final_eval_episodes_full": 1, "checkpoint_every": 2,
+            "interventions": {"patience_chunks": 2, "takeover_chunks": 2, "max_steps_per_episode": 25},
             "env": {"critical_time_limit": 1.5}}
 WALL = ["wall_seconds", "cum_wall_seconds"]
 
@@ -136,12 +138,13 @@ def test_intervention_rule_no_progress_regress_and_budget():
 def test_replay_needs_x_only_at_stride_offsets_and_extend():
     buf = ChunkReplayBuffer(100, 3, 2, chunk=4, stride=2, gamma=0.9)
     for t in range(9):
-        buf.add(np.full(3, t) if buf.needs_x(t) else None, np.zeros(2), np.ones(2), 0.0)
+        need = buf.needs_x(t)
+        buf.add(np.full(3, t) if need else None, np.zeros(2), np.ones((4, 2)) if need else None, 0.0)
     buf.end_episode(np.full(3, 9.0), truncated=True)
     d = buf.get(slice(0, len(buf)))
     assert d["x"][:, 0].tolist() == [0, 2, 4, 6, 8] and d["next_x"][:, 0].tolist() == [4, 6, 8, 9, 9]
     other = ChunkReplayBuffer(10, 3, 2, chunk=4, stride=2, gamma=0.9)
-    other.add(None, np.zeros(2), np.zeros(2), 0.0)  # x needed at step 0: refused when written
+    other.add(None, np.zeros(2), np.zeros((4, 2)), 0.0)  # x needed at step 0: refused when written
     with pytest.raises(ValueError, match="needs x"):
         other.end_episode(np.zeros(3), truncated=True)
     merged = ChunkReplayBuffer(100, 3, 2, chunk=4, stride=2, gamma=0.9)
@@ -155,6 +158,55 @@ def test_replay_needs_x_only_at_stride_offsets_and_extend():
 # --- the loop ----------------------------------------------------------------------------------
 
 
+@pytest.fixture(scope="module")
+def warmup_episode(tiny):
+    """One warmup episode of the tiny VLA (it hovers to the 75-step time limit), with every
+    (x, reference chunk) the frozen VLA handed out recorded."""
+    _, vla, tok = tiny
+    rcfg = run_config(tiny_run_config(), tok, 0)
+    ro = make_rollout("ethernet", vla, tok, rcfg, "critical", {"critical_time_limit": 1.5})
+    handed, orig = [], ro.frozen.state_and_reference
+
+    def recorded(obs, noise):
+        x, ref = orig(obs, noise)
+        handed.append((x.copy(), ref.copy()))
+        return x, ref
+
+    ro.frozen.state_and_reference = recorded
+    row = ro.episode(seed=1, setting="critical", mode="warmup")
+    return ro, row, handed
+
+
+def test_stored_references_are_one_vla_chunk_aligned_with_the_start(warmup_episode):
+    """Issue 19, spliced references: a stride-2 transition starting at t must carry the reference
+    chunk the VLA gave at x_t, not entries of the boundary's chunk joined with the next one's."""
+    ro, row, handed = warmup_episode
+    C = ro.frozen.chunk
+    d = ro.buffer.get(slice(0, len(ro.buffer)))
+    assert row["steps"] == 75 and len(d["x"]) == 38  # t = 0, 2, ..., 74
+    by_x = {x.tobytes(): ref for x, ref in handed}
+    assert len(by_x) == len(handed)  # every step's x is distinct: the lookup below is unambiguous
+    for i in range(len(d["x"])):
+        np.testing.assert_array_equal(d["reference"][i], by_x[d["x"][i].tobytes()], err_msg=f"transition {i}")
+        if d["n_valid"][i] == C:  # next_reference = the chunk handed out at x_{t+C}
+            np.testing.assert_array_equal(d["next_reference"][i], by_x[d["next_x"][i].tobytes()])
+    # the VLA's samples differ (flow noise), so a spliced window would not have matched any of them
+    assert not np.array_equal(handed[0][1], handed[1][1])
+
+
+def test_windows_past_the_episode_end_keep_the_gripper_closed(warmup_episode):
+    """Issue 19, zero padding: zero is 'open the gripper'. The tiny VLA holds both grippers
+    closed (+1); the windows that run past the time limit must not end in an open gripper."""
+    ro, _, _ = warmup_episode
+    d = ro.buffer.get(slice(0, len(ro.buffer)))
+    short = np.flatnonzero(d["n_valid"] < ro.frozen.chunk)
+    assert len(short) == 5
+    for i in short:
+        n = d["n_valid"][i]
+        assert (d["action"][i, n:][:, [6, 13]] > 0.9).all(), f"transition {i}: padded gripper opened"
+        np.testing.assert_array_equal(d["action"][i, n:], d["reference"][i, n:])
+
+
 def test_loop_end_to_end_rows_and_interventions(reference_run):
     res, ck = reference_run
     df = pd.DataFrame(res["rows"])
@@ -163,9 +215,18 @@ def test_loop_end_to_end_rows_and_interventions(reference_run):
     assert {"task", "method", "seed", "setting", "episode", "success", "steps", "seconds", "interventions",
             "cum_robot_seconds", "cum_critical_seconds", "wall_seconds", "phase"} <= set(df.columns)
     assert (df["method"] == "rlt").all() and (df["cum_robot_seconds"].diff().dropna() > 0).all()
-    assert train["interventions"].sum() >= 1 and (train["intervention_steps"] <= 120 + 10).all()
+    # Interventions: only in training episodes; each within the operator's budget (25 steps here,
+    # so it binds on 75-step episodes; a started chunk completes: at most C - 1 over); every
+    # operator step reaches the replay flagged; the rate is the operator's share of the segment.
+    assert train["interventions"].sum() >= 1 and (df.loc[df["phase"] != "train", "intervention_steps"] == 0).all()
+    assert (train["intervention_steps"] <= 25 + 10 - 1).all()
+    assert ((train["intervention_steps"] > 0) == (train["interventions"] > 0)).all()
+    assert train["intervention_steps"].sum() == ck["buffer"]["num_intervention_steps"]  # warmup has none
+    np.testing.assert_allclose(train["intervention_rate"], train["intervention_steps"] / train["critical_steps"])
     ev = pd.DataFrame(res["eval_rows"])
-    assert ev["train_episode"].tolist() == [2, 4] and (ev["interventions"] == 0).all()
+    # intermediate round: eval_episodes (1); final round: final_eval_episodes (2) on the same first seeds
+    assert ev["train_episode"].tolist() == [2, 4, 4] and (ev["interventions"] == 0).all()
+    assert ev["env_seed"].tolist()[1:] == evaluation_seeds("critical", 2)
     # UTD: utd_ratio (1) critic updates per transition stored after learning started
     L = ck["state"]["learning"]
     assert ck["agent"]["num_critic_updates"] - L["updates"] == ck["buffer"]["num_added"] - L["added"]
@@ -277,9 +338,15 @@ def test_warmup_and_train_online_stages(tiny, tmp_path):
     ep = pd.read_parquet(out / "episodes.parquet")
     assert (ep["phase"] == "train").sum() == 2 and (ep["phase"] == "warmup").sum() == 0  # warmup came from the stage
     assert ep["cum_critical_seconds"].iloc[0] > rep["steps"] * 0.02  # counts the warmup data
-    assert len(pd.read_parquet(out / "eval.parquet")) == 1
+    assert len(pd.read_parquet(out / "eval.parquet")) == 2  # the final round: final_eval_episodes
     m = json.loads((out / "metrics.json").read_text())
     assert m["done"] and "critical" in m["final_eval"] and (out / "checkpoint.pt").exists()
+    # precision and critic health are results of the run
+    assert m["precision"] == "fp32" and m["cpu_capability"]
+    h = m["critic_health"]
+    assert 0.0 <= h["target_clipped_frac_run"] <= 1.0 and h["td_targets_run"] > 0
+    assert {"q_data", "mc_return", "q_minus_mc", "target_clipped_frac_now"} <= set(h)
+    assert 0.0 <= m["train_intervention_rate"] <= 1.0 and len(m["intervention_rate_by_episode"]) == 2
 
 
 def test_train_online_stage_stops_on_params_typo_before_work(tmp_path):
@@ -355,7 +422,7 @@ def test_async_learner_error_reaches_the_rollout(mode):
     cfg = RLTConfig.from_dict({**TINY_RLT, "state_dim": 44})
     buf = ChunkReplayBuffer(100, 44, 14, cfg.chunk, cfg.stride, cfg.gamma)
     for t in range(30):
-        buf.add(np.zeros(44), np.zeros(14), np.zeros(14), 0.0)
+        buf.add(np.zeros(44), np.zeros(14), np.zeros((cfg.chunk, 14)), 0.0)
     buf.end_episode(np.zeros(44), terminated=True)
     cls = AsyncLearner if mode == "async" else SplitLearner
     learner = cls(RLTAgent(cfg), buf, np.random.default_rng(0), cfg, max_lag=0)
