@@ -1,12 +1,16 @@
-"""The paper's four RLT ablations (Sec. V-B) as params of the same online loop, not code forks.
+"""The paper's four RLT ablations (Sec. V-B) as params of the same online loop, not code forks,
+plus one the paper does not run (issue 19):
 
     rlt_no_rl_token      state: resnet10          x = frozen ResNet-10 features + proprio
     rlt_no_chunk         state: resnet10, rlt: {chunk: 1, stride: 1, ...}   single-step actor
     rlt_no_bc            rlt: {beta: 0.0}         actor trained with -Q alone
     rlt_no_pass_through  rlt: {use_reference_in_actor: false}   actor input x only
+    rlt_no_interventions interventions: {enabled: false}   the operator never takes over, so
+                         RL's own share of the gain is known (everything else is RLT's)
 
-Each variant is `train_online`'s params with the variant's overrides on top (`rlt` merged
-key by key into train_online.rlt), run by rlt.rl.online.train_online under the variant's name.
+Each variant is `train_online`'s params with the variant's overrides on top (`rlt` and
+`interventions` merged key by key into train_online's), run by rlt.rl.online.train_online
+under the variant's name.
 A ResNet-10 variant collects its own warmup data (the shared warmup buffer holds RL-token
 states); the others start from the shared warmup buffer, like RLT.
 """
@@ -18,6 +22,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable
 
 from rlt.rl.config import RLTConfig
+from rlt.rl.interventions import InterventionConfig
 from rlt.rl.online import TrainOnlineConfig, train_online
 
 STATES = ("rl_token", "resnet10")
@@ -28,8 +33,9 @@ DEFAULT_VARIANTS = {
     "rlt_no_chunk": {"state": "resnet10", "rlt": {"chunk": 1, "stride": 1, "utd_ratio": 2}},
     "rlt_no_bc": {"rlt": {"beta": 0.0}},
     "rlt_no_pass_through": {"rlt": {"use_reference_in_actor": False}},
+    "rlt_no_interventions": {"interventions": {"enabled": False}},
 }
-_VARIANT_KEYS = {"state", "rlt", "replan_every"}
+_VARIANT_KEYS = {"state", "rlt", "interventions", "replan_every"}
 
 
 @dataclass
@@ -52,12 +58,22 @@ class AblationsConfig:
             if v.get("state", "rl_token") not in STATES:
                 raise ValueError(f"ablations.variants.{name}.state must be one of {STATES}, got {v['state']!r}")
             RLTConfig.from_dict({**RLTConfig().to_dict(), **v.get("rlt", {})})  # bad rlt keys stop here
+            _interventions(InterventionConfig(), v, name)  # and bad interventions keys
+
+
+def _interventions(base: InterventionConfig, variant: dict, name: str = "") -> InterventionConfig:
+    over = variant.get("interventions", {})
+    known = {f.name for f in dataclasses.fields(InterventionConfig)}
+    bad = sorted(set(over) - known)
+    if bad:
+        raise ValueError(f"ablations.variants.{name}.interventions: unknown key(s) {bad}; known: {sorted(known)}")
+    return InterventionConfig(**{**dataclasses.asdict(base), **over})
 
 
 def variant_config(base: TrainOnlineConfig, variant: dict) -> TrainOnlineConfig:
-    """train_online's config with the variant's `rlt` overrides merged in."""
+    """train_online's config with the variant's `rlt` and `interventions` overrides merged in."""
     rlt = RLTConfig.from_dict({**base.rlt.to_dict(), **variant.get("rlt", {})})
-    return dataclasses.replace(base, rlt=rlt)
+    return dataclasses.replace(base, rlt=rlt, interventions=_interventions(base.interventions, variant))
 
 
 def run_variant(name: str, variant: dict, base: TrainOnlineConfig, task: str, seed: int, vla, rl_token,

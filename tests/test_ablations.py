@@ -35,6 +35,37 @@ def test_each_ablation_runs_real_updates(name, tiny, resnet, tmp_path):  # noqa:
     assert rows and {r["method"] for r in rows} == {name}
     assert res["summary"]["critic_updates"] > 20  # initial burst + UTD updates during training
     assert any(r["phase"] == "eval" for r in rows)
+    train = [r for r in res["rows"] if r["phase"] == "train"]
+    if name == "rlt_no_interventions":  # the operator never takes over
+        assert all(r["interventions"] == 0 and r["intervention_steps"] == 0 for r in train)
+    else:  # the tiny VLA hovers: the no-progress rule fires in every other variant
+        assert sum(r["interventions"] for r in train) >= 1
+
+
+def _flat(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        out.update(_flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {f"{prefix}{k}": v})
+    return out
+
+
+def test_each_variant_differs_from_rlt_exactly_where_it_should():
+    """Semantics of the ablations: each changes the keys the paper's ablation names and nothing
+    else; the state encoder changes only for the two ResNet-10 variants."""
+    from rlt.config import to_dict
+
+    base = tiny_run_config()
+    expected = {"rlt_no_rl_token": set(), "rlt_no_chunk": {"rlt.chunk", "rlt.stride", "rlt.utd_ratio"},
+                "rlt_no_bc": {"rlt.beta"}, "rlt_no_pass_through": {"rlt.use_reference_in_actor"},
+                "rlt_no_interventions": {"interventions.enabled"}}
+    assert set(expected) == set(DEFAULT_VARIANTS) == set(AblationsConfig().run)
+    b = _flat(to_dict(base))
+    for name, spec in DEFAULT_VARIANTS.items():
+        v = _flat(to_dict(variant_config(base, spec)))
+        assert {k for k in b if b[k] != v[k]} == expected[name], name
+        assert (spec.get("state", "rl_token") == "resnet10") == (name in ("rlt_no_rl_token", "rlt_no_chunk")), name
+    assert variant_config(base, DEFAULT_VARIANTS["rlt_no_interventions"]).interventions.enabled is False
+    assert variant_config(base, DEFAULT_VARIANTS["rlt_no_bc"]).rlt.beta == 0.0 < base.rlt.beta
 
 
 def test_variant_overrides_are_params_only(tiny):  # noqa: F811
@@ -53,6 +84,8 @@ def test_bad_ablation_params_name_the_key():
         AblationsConfig(variants={"x": {"stat": "resnet10"}}, run=["x"])
     with pytest.raises(ValueError, match="betta"):
         AblationsConfig(variants={"x": {"rlt": {"betta": 0.0}}}, run=["x"])
+    with pytest.raises(ValueError, match="enabeld"):
+        AblationsConfig(variants={"x": {"interventions": {"enabeld": False}}}, run=["x"])
 
 
 def test_resnet_state_samples_the_vla_once_per_replan(tiny, resnet, monkeypatch):  # noqa: F811
