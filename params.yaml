@@ -50,9 +50,12 @@ finetune_vla:  # rlt.vla.recipes.FinetuneConfig (per task; Alg. 1 lines 1-3)
   threads: 1  # one thread: with a second busy process, 2 OpenMP threads ran 30x slower (spin-waits)
 
 eval_base:  # rlt.eval.vla_eval.EvalBaseConfig
+  # Seeds: the first 50 (20) of rlt.rl.online.evaluation_seeds, the same episodes RLT's final round uses
   episodes_critical: 50  # paper: 50 evaluation episodes per task
   episodes_full: 20
-  execute_steps: 20  # chunk prefix executed open loop before re-planning
+  # chunk prefix executed open loop before re-planning: 10 = RLT's C (RLT's reference re-plans every
+  # 10 steps); at 20 the base was handicapped (zip tie 0.08 vs 0.18 at 10 over 50 seeds, issue 19)
+  execute_steps: 10
   workers: 2
 
 warmup:  # rlt.rl.online.WarmupConfig (per task; Alg. 1 "t < N_warm"); buffer geometry from train_online.rlt
@@ -79,21 +82,32 @@ train_online:  # rlt.rl.online.TrainOnlineConfig (DVC matrix: task x seed); size
     # ~0.3 per dim from the reference and failed), beta 1.0 0/10 after 10 episodes, beta 5.0 7/10
     # (base 4/10 on the same seeds). One seed: a first measurement, not a tuned value.
     beta: 5.0
-    # CPU bf16 autocast in the actor-critic: the learner runs ~1.46x faster (benchmarks/online_speed.py
-    # --bf16). Learning checked on ethernet, seeds 0 and 1, final eval on 10 seeds (same VLA): fp32 0.7 / 0.5,
-    # bf16 0.5 / 0.8 success; over seeds 0-4, fp32 mean 0.42 and bf16 0.52, one collapsed seed each: all
-    # before the TD-target bound (rlt.target_min/max); both collapses were runaway critics (README).
-    # Only the RLT family (train_online, ablations) uses it; baselines stay fp32.
-    bf16_autocast: true
+    # fp32, so results do not depend on the CPU that made them. bf16 autocast (true) is ~1.5x faster
+    # only on a CPU with native bf16 (AVX512_BF16/AMX) and ~12x *slower* on AVX2-only CPUs (2.8 vs 35
+    # updates/s, 2026-12-18); there the agent warns and runs fp32 anyway (rlt/rl/precision.py).
+    bf16_autocast: false
+    # x normalization: per-feature standardization with statistics from the warmup data, frozen for
+    # the run (layer_norm = the old per-sample LayerNorm over x, which erased the proprio's scale)
+    state_norm: standardize
   # task -> rlt overrides. The paper uses 3x512 networks for screw ({screw: {hidden_dims: [512, 512, 512]}});
   # that is ~4x the learner cost per update, i.e. a ~30 min screw run here, so it is left off by default.
   task_rlt: {}
   episodes_critical: 20  # training episodes from the critical-phase reset
   episodes_full: {screw: 5, zip_tie: 5}  # then full-task episodes with the critical-phase handoff (paper App.)
   initial_updates: 500  # learner updates on the warmup data before the actor first acts
-  execute_steps: 20  # base-VLA chunk prefix in the full task's pre-critical phase
+  execute_steps: 10  # base-VLA chunk prefix in the full task's pre-critical phase (= eval_base's)
   eval_every: 5  # training episodes between evaluation rounds (plus one at the end)
-  eval_episodes: 10  # deterministic-actor episodes per round, on eval_base's fixed seeds
+  eval_episodes: 10  # deterministic-actor episodes per intermediate round: the first 10 of eval_base's seeds
+  # The final round: every setting of the schedule on eval_base's seeds and counts, so RLT and the
+  # base (base_paired) are compared on the same 50 critical / 20 full-task episodes.
+  final_eval_episodes: 50
+  final_eval_episodes_full: 20
+  # Hyperparameter tuning (beta, network sizes, 3x512 for screw) is done with eval_seed_set: tuning:
+  # evaluation episodes from rlt.rl.online.TUNING_SEED_BASE (5,000,000 + setting base + i) and run
+  # seeds 100-199, a range no reported number uses (reported: run seeds 0-2, env seeds
+  # EVAL_SEED_OFFSET + 0..49 critical / 100,000 + 0..19 full). The beta above was chosen before this
+  # rule, on the reported seeds: to be re-chosen on the tuning range (issue 19).
+  eval_seed_set: report
   checkpoint_every: 5
   interventions:  # rlt.rl.interventions.InterventionConfig
     enabled: true
@@ -112,7 +126,7 @@ report:  # the videos and report stages
 
 ablations:  # rlt/ablations.py: variants of train_online (same loop, a few keys each), on one task
   task: ethernet
-  run: [rlt_no_rl_token, rlt_no_chunk, rlt_no_bc, rlt_no_pass_through]  # DVC matrix
+  run: [rlt_no_rl_token, rlt_no_chunk, rlt_no_bc, rlt_no_pass_through, rlt_no_interventions]  # DVC matrix
   seeds: [0]  # DVC matrix (three_seeds profile: [0, 1, 2])
   variants:
     rlt_no_rl_token: {state: resnet10}  # x = frozen ResNet-10 features + proprio (own warmup data)
@@ -121,6 +135,8 @@ ablations:  # rlt/ablations.py: variants of train_online (same loop, a few keys 
     rlt_no_chunk: {state: resnet10, rlt: {chunk: 1, stride: 1, utd_ratio: 2}}
     rlt_no_bc: {rlt: {beta: 0.0}}
     rlt_no_pass_through: {rlt: {use_reference_in_actor: false}}
+    # not in the paper (issue 19): the operator never takes over, so RL's own share of the gain is known
+    rlt_no_interventions: {interventions: {enabled: false}}
 
 pretrain_resnet:  # rlt.vision.pretrain.ResNetPretrainConfig: stands in for ImageNet pretraining (no downloads)
   steps: 400  # SimCLR steps at batch 64 x 2 views, ~2.3 min on a free core

@@ -11,10 +11,10 @@ import multiprocessing as mp
 from dataclasses import dataclass
 
 from rlt.envs.registry import make_env
-from rlt.eval.rollout import evaluate, eval_seeds
-from rlt.rl.online import replans_next, with_images
+from rlt.eval.rollout import evaluate
+from rlt.rl.online import EVAL_SETTING_BASE, evaluation_seeds, replans_next, with_images
 
-SETTING_SEED_BASE = {"critical": 0, "full": 100_000}
+SETTING_SEED_BASE = EVAL_SETTING_BASE  # one place for the evaluation seeds: rlt.rl.online.evaluation_seeds
 
 
 @dataclass
@@ -23,7 +23,9 @@ class EvalBaseConfig:
 
     episodes_critical: int = 50  # evaluation episodes from the critical-phase reset (paper: 50)
     episodes_full: int = 20  # evaluation episodes from the full-task (home) reset
-    execute_steps: int = 20  # chunk prefix executed open loop before re-planning (paper: e.g. 20)
+    execute_steps: int = 10  # chunk prefix executed open loop before re-planning: 10 = RLT's C, the
+    #   cadence of RLT's reference, so the base and RLT are compared at the same re-planning rate
+    #   (issue 19: at 20 the base was handicapped; zip tie 0.08 at 20 vs 0.18 at 10 over 50 seeds)
     workers: int = 2  # parallel evaluation processes
 
     def __post_init__(self):
@@ -70,10 +72,10 @@ def _worker(args) -> list[dict]:
     return rows
 
 
-def evaluate_vla(vla_path: str, task: str, setting: str, n_episodes: int, execute_steps: int = 20,
+def evaluate_vla(vla_path: str, task: str, setting: str, n_episodes: int, execute_steps: int = 10,
                  workers: int = 2, method: str = "base") -> list[dict]:
     """Per-episode rows of the VLA at `vla_path` on `n_episodes` fixed evaluation seeds."""
-    seeds = eval_seeds(n_episodes, SETTING_SEED_BASE[setting])
+    seeds = evaluation_seeds(setting, n_episodes)  # the seeds RLT's final round uses too
     labels = {"task": task, "method": method, "setting": setting}
     shards = [seeds[i::workers] for i in range(workers) if seeds[i::workers]]
     jobs = [(str(vla_path), task, setting, s, execute_steps, labels) for s in shards]

@@ -71,6 +71,7 @@ TRAIN_SEED_BASE = 2_000_000
 DECISION_STEPS = 10  # control steps between the operator's take-over decisions (RLT's chunk C at 50 Hz)
 WARMUP_SEED_BASE = 3_000_000
 TUNING_SEED_BASE = 5_000_000
+TUNING_RUN_SEEDS = range(100, 200)  # run seeds of tuning runs (eval_seed_set: tuning); reported runs use 0-2
 EVAL_SEED_SETS = ("report", "tuning")
 LEARNERS = ("sync", "async", "async_split")  # rlt/rl/learner.py
 _ENV_KEYS = {f.name for f in dataclasses.fields(EnvConfig)} - {"image_size", "render"}
@@ -429,6 +430,9 @@ def train_online(cfg: TrainOnlineConfig, task: str, seed: int, vla: VLA, rl_toke
     run starts fresh and says so, and its first checkpoint replaces the old file.
     `on_checkpoint(result)` is called after every checkpoint (the stage writes its Parquet then).
     """
+    if cfg.eval_seed_set == "tuning" and seed not in TUNING_RUN_SEEDS:
+        raise ValueError(f"train_online.eval_seed_set: tuning needs a run seed in {TUNING_RUN_SEEDS.start}-"
+                         f"{TUNING_RUN_SEEDS.stop - 1} (the tuning range), got {seed}")
     torch.set_num_threads(cfg.threads)
     rcfg = run_config(cfg, rl_token, seed, task, state_dim)
     vla_h, tok_h = getattr(vla, "checkpoint_hash", None), getattr(rl_token, "checkpoint_hash", None)
