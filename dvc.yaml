@@ -28,7 +28,6 @@ stages:
         - generate_demos.teleop
       outs:
         - data/demos/${item}
-      metrics:
         - reports/demos/${item}.json:
             cache: false
 
@@ -43,7 +42,7 @@ stages:
       - reports/demos/zip_tie.json
     params:
       - generate_demos.tasks
-    metrics:
+    outs:
       - reports/demos/metrics.json:
           cache: false
 
@@ -54,7 +53,6 @@ stages:
       - rlt/utils.py
       - rlt/config.py
       - rlt/vla
-      - rlt/rl_token
       - stages/_common.py
       # one per task in pretrain_vla.tasks (DVC cannot expand a params list into deps)
       - data/demos/ethernet
@@ -65,7 +63,6 @@ stages:
       - pretrain_vla
     outs:
       - data/vla/base.pt
-    metrics:
       - reports/vla/pretrain.json:
           cache: false
     plots:
@@ -92,7 +89,6 @@ stages:
       - generate_demos.tasks
     outs:
       - data/vision/resnet10.pt
-    metrics:
       - reports/vision/resnet10.json:
           cache: false
     plots:
@@ -109,6 +105,8 @@ stages:
         - stages/finetune_vla.py
         - rlt/utils.py
         - rlt/config.py
+        - rlt/data/__init__.py
+        - rlt/data/demos.py
         - rlt/vla
         - rlt/rl_token
         - stages/_common.py
@@ -119,14 +117,11 @@ stages:
       outs:
         - data/vla/${item}.pt
         - data/vla/${item}_rl_token.pt
-      metrics:
         - reports/vla/${item}/metrics.json:
             cache: false
-      plots:
+        # drawn by the top-level plots "fine-tune: L_ro" and "fine-tune: L_vla" (one series per task)
         - reports/vla/${item}/loss.csv:
             cache: false
-            x: step
-            y: loss_ro
 
   eval_base:
     foreach: ${generate_demos.tasks}
@@ -158,7 +153,6 @@ stages:
       outs:
         - reports/base/${item}/episodes.parquet:
             cache: false
-      metrics:
         - reports/base/${item}/metrics.json:
             cache: false
 
@@ -198,7 +192,6 @@ stages:
         - train_online.rlt.gamma
       outs:
         - data/warmup/${item}/buffer.pt
-      metrics:
         - reports/warmup/${item}.json:
             cache: false
 
@@ -252,7 +245,8 @@ stages:
           cache: false
       - data/runs/rlt/${item.task}/${item.seed}/eval.parquet:
           cache: false
-    metrics:
+      # an out, not a DVC metric: data/ is git-ignored, so `dvc metrics show` in a clone could not
+      # load it; the results are reports/metrics/headline.json (the evaluate stage)
       - data/runs/rlt/${item.task}/${item.seed}/metrics.json:
           cache: false
 
@@ -277,32 +271,65 @@ stages:
           cache: false
       - reports/metrics/summary.csv:
           cache: false
-    metrics:
+      # every cell of the report's tables (tests/test_report.py checks the README against it)
       - reports/metrics/summary.json:
           cache: false
-    plots:
+      # drawn by the top-level plots "learning curves: ..." (one panel per task, a series per method)
       - reports/metrics/curves.csv:
           cache: false
-          x: data_minutes
-          y: throughput_per_10min
+    metrics:
+      # what `dvc metrics show` / `dvc exp show` print: success and throughput per task x setting x method
+      - reports/metrics/headline.json:
+          cache: false
 
   videos:
-    foreach: ${report.video_tasks}
+    # every task with an RLT run (each GIF films that task's run); report.video_tasks is unused
+    foreach: ${train_online.tasks}
     do:
       cmd: python stages/videos.py --task ${item} --seed ${report.video_seed}
       deps:
         - stages/videos.py
+        - stages/_common.py
+        - rlt/report/media.py
+        - rlt/report/videos.py
+        - rlt/eval/__init__.py
+        - rlt/eval/rollout.py
+        - rlt/eval/vla_eval.py
+        - rlt/rl
+        - rlt/vla
+        - rlt/rl_token
+        - rlt/envs/__init__.py
+        - rlt/envs/base.py
+        - rlt/envs/fixtures.py
+        - rlt/envs/geometry.py
+        - rlt/envs/registry.py
+        - rlt/envs/scene.py
+        - rlt/envs/teleop.py
+        - rlt/envs/tasks/__init__.py
+        - rlt/envs/tasks/${item}.py
         - data/vla/${item}.pt
         - data/vla/${item}_rl_token.pt
         - data/runs/rlt/${item}/${report.video_seed}/checkpoint.pt
       params:
         - report.video_seed
         - eval_base.execute_steps
+        - train_online.env
       outs:
         - reports/videos/${item}_base.gif:
             cache: false
         - reports/videos/${item}_rlt.gif:
             cache: false
+
+  task_stills:
+    cmd: python stages/task_stills.py
+    deps:
+      - stages/task_stills.py
+      - rlt/report/media.py
+      - rlt/report/figures.py
+      - rlt/envs
+    outs:
+      - reports/tasks:
+          cache: false
 
   report:
     cmd: python stages/report.py
@@ -310,9 +337,15 @@ stages:
       - stages/report.py
       - rlt/report
       - reports/metrics/episodes.parquet
-      - reports/metrics/summary.csv
+      - reports/metrics/summary.json
       - reports/metrics/curves.csv
       - reports/videos
+      - reports/tasks
+      # teleop medians (the speed figure's fallback), one per task in generate_demos.tasks
+      - reports/demos/ethernet.json
+      - reports/demos/charger.json
+      - reports/demos/screw.json
+      - reports/demos/zip_tie.json
       # teleop critical-phase durations (Fig. speed), one per task in generate_demos.tasks
       - data/demos/ethernet/meta/episodes.jsonl
       - data/demos/charger/meta/episodes.jsonl
@@ -371,7 +404,6 @@ stages:
           cache: false
       - data/runs/ablations/${item.variant}/${ablations.task}/${item.seed}/eval.parquet:
           cache: false
-    metrics:
       - data/runs/ablations/${item.variant}/${ablations.task}/${item.seed}/metrics.json:
           cache: false
 
@@ -423,6 +455,43 @@ stages:
           cache: false
       - data/runs/baselines/${item.method}/${item.task}/${item.seed}/policy.pt:
           cache: false
-    metrics:
       - data/runs/baselines/${item.method}/${item.task}/${item.seed}/metrics.json:
           cache: false
+
+# Views across stages: `dvc plots show` / `dvc plots diff`. The learning curves use a small
+# Vega-Lite template (one panel per task and setting, one colour per method, one dash per
+# revision); the fine-tune losses one colour per task (L_ro on a log scale), one dash per revision.
+plots:
+  - "learning curves: success rate":
+      template: rlt/report/dvc_templates/by_task.json
+      x: data_minutes
+      y:
+        reports/metrics/curves.csv: success_rate
+      x_label: minutes of critical-phase data (warmup included)
+      y_label: success rate (mean over seeds)
+  - "learning curves: throughput per 10 min":
+      template: rlt/report/dvc_templates/by_task.json
+      x: data_minutes
+      y:
+        reports/metrics/curves.csv: throughput_per_10min
+      x_label: minutes of critical-phase data (warmup included)
+      y_label: successes / 10 min (mean over seeds)
+  # one file per task in generate_demos.tasks (DVC cannot expand a params list here)
+  - "fine-tune: L_ro (RL-token reconstruction)":
+      template: rlt/report/dvc_templates/by_file_log.json
+      x: step
+      y:
+        reports/vla/ethernet/loss.csv: loss_ro
+        reports/vla/charger/loss.csv: loss_ro
+        reports/vla/screw/loss.csv: loss_ro
+        reports/vla/zip_tie/loss.csv: loss_ro
+      y_label: L_ro
+  - "fine-tune: L_vla (flow matching)":
+      template: rlt/report/dvc_templates/by_file.json
+      x: step
+      y:
+        reports/vla/ethernet/loss.csv: loss_vla
+        reports/vla/charger/loss.csv: loss_vla
+        reports/vla/screw/loss.csv: loss_vla
+        reports/vla/zip_tie/loss.csv: loss_vla
+      y_label: L_vla
