@@ -105,8 +105,14 @@ def video_lines(video_dir: Path, rel_to: Path) -> list[str]:
     for task, d in sorted(by_task.items()):
         cells = [f"![{task} {k}]({d[k].relative_to(rel_to).as_posix()})" if k in d else "-" for k in ("base", "rlt")]
         lines.append(f"| {task} | {cells[0]} | {cells[1]} |")
-    return [*lines, "", "Each GIF is one critical-phase evaluation episode on the first evaluation seed: the base, "
-            "left-wrist and right-wrist cameras side by side, every second control step (25 fps).", ""]
+    from PIL import Image
+
+    with Image.open(gifs[0]) as im:
+        w, h = im.size
+    cams = ("the base, left-wrist and right-wrist cameras side by side" if w >= 2.5 * h else
+            "the base camera (GIFs from before the three-camera videos stage)")
+    return [*lines, "", f"Each GIF is one critical-phase evaluation episode on the first evaluation seed: {cams}, "
+            "every second control step (25 fps).", ""]
 
 
 def render_readme(summary: pd.DataFrame, report_dir: Path, fig_dir: Path, video_dir: Path,
