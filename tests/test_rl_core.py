@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from rlt.rl import ChunkReplayBuffer, RLTAgent, RLTConfig
-from rlt.rl.agent import drop_reference
+from rlt.rl.agent import bc_distance, drop_reference
 
 torch.set_num_threads(1)
 
@@ -533,3 +533,95 @@ def test_ready_batches_carry_the_td_target_and_give_the_same_critic_update():
     assert not ring.put(producer, lambda: dict(batches[0]))  # full: nothing sampled
     reader.take()[1]()
     assert ring.put(producer, lambda: dict(batches[0]))  # a released slot is free again
+
+
+# --- semantics of the actor loss (issue 19) ---------------------------------------------------
+
+def _constant_critic(agent: RLTAgent, value: float = 0.5) -> None:
+    """Q(x, a) = value for every input: no action is better than another."""
+    with torch.no_grad():
+        for q in (agent.critic.q1, agent.critic.q2):
+            q.net[-1].weight.zero_()
+            q.net[-1].bias.fill_(value)
+
+
+@pytest.mark.parametrize("beta", [0.0, 10.0])
+def test_with_a_constant_critic_beta_alone_pulls_the_actor_to_the_reference(beta):
+    """-Q + beta ||a - ref||^2 with a frozen constant critic: -Q has no gradient, so a large beta
+    drives the actor's mean to the reference, and beta = 0 leaves the actor exactly where it was."""
+    cfg = tiny_cfg(beta=beta, actor_lr=3e-3, batch_size=256)
+    agent = RLTAgent(cfg)
+    _constant_critic(agent)
+    batch = filled_buffer(cfg, n_episodes=20).sample(256, np.random.default_rng(0))
+    agent.fit_state_normalization(batch["x"])
+
+    def dist():
+        with torch.no_grad():
+            return bc_distance(agent.actor(batch["x"], batch["reference"]), batch["reference"], "step_mean").mean().item()
+
+    before, params0 = dist(), [p.clone() for p in agent.actor.parameters()]
+    critic0 = [p.clone() for p in agent.critic.parameters()]
+    for _ in range(300):
+        agent.update_actor(batch)  # actor updates only: the critic stays frozen
+    assert all(torch.equal(a, b) for a, b in zip(critic0, agent.critic.parameters()))
+    if beta == 0.0:
+        assert all(torch.equal(a, b) for a, b in zip(params0, agent.actor.parameters()))
+        assert dist() == before
+    else:
+        assert dist() < 0.1 * before
+
+
+def test_the_target_actor_gets_the_undropped_reference():
+    """Reference dropout is a training device of the actor update; the TD target's a' =
+    pi(x', ref') sees the stored ref' unchanged, as the actor always does at inference."""
+    cfg = tiny_cfg(reference_dropout=0.9)
+    agent = RLTAgent(cfg)
+    batch = filled_buffer(cfg).sample(cfg.batch_size, np.random.default_rng(0))
+    seen = {"target": [], "actor": []}
+
+    def spy(module, inputs):
+        seen["actor" if torch.is_grad_enabled() else "target"].append(inputs[1].clone())
+
+    handle = agent.actor.register_forward_pre_hook(spy)
+    agent.update(batch)
+    agent.update(batch)  # the second update also runs the actor update
+    handle.remove()
+    assert len(seen["target"]) == 2 and len(seen["actor"]) == 1
+    for ref in seen["target"]:
+        assert torch.equal(ref, batch["next_reference"])
+    dropped = (seen["actor"][0] == 0).flatten(1).all(1).float().mean().item()
+    assert dropped > 0.7  # the actor update did drop (p = 0.9)
+
+
+def test_state_standardization_is_fitted_once_frozen_and_saved():
+    cfg = tiny_cfg()
+    agent = RLTAgent(cfg)
+    xs = np.random.default_rng(0).normal(3.0, 0.01, size=(500, cfg.state_dim))  # millimetre-scale spread
+    agent.fit_state_normalization(xs)
+    norm = agent.actor.state_norm
+    np.testing.assert_allclose(norm(torch.as_tensor(xs[:1], dtype=torch.float32)).numpy(),
+                               ((xs[:1] - xs.mean(0)) / xs.std(0, ddof=1)), rtol=1e-3, atol=1e-3)
+    with pytest.raises(RuntimeError, match="frozen"):
+        agent.fit_state_normalization(xs)
+    agent.update(filled_buffer(cfg).sample(cfg.batch_size, np.random.default_rng(0)))
+    assert torch.equal(agent.critic_target.q1.state_norm.mean, norm.mean)  # the targets carry the same stats
+    resumed = RLTAgent(cfg)
+    resumed.load_state_dict(copy.deepcopy(agent.state_dict()))
+    assert resumed.state_normalization_fitted and torch.equal(resumed.actor.state_norm.std, norm.std)
+    # never fitted (e.g. the DSRL baseline): the first update fits on its batch
+    fresh = RLTAgent(cfg)
+    fresh.update(filled_buffer(cfg).sample(cfg.batch_size, np.random.default_rng(0)))
+    assert fresh.state_normalization_fitted
+
+
+def test_td_target_clip_counts_are_kept():
+    batch = filled_buffer(tiny_cfg()).sample(64, np.random.default_rng(0))
+    agent = RLTAgent(tiny_cfg())
+    with torch.no_grad():
+        agent.critic_target.q1.net[-1].bias.fill_(50.0)
+        agent.critic_target.q2.net[-1].bias.fill_(50.0)
+    agent.update(batch)
+    st = agent.td_stats
+    bootstrapped = int((batch["terminal"] == 0).sum())
+    assert st["targets"] == 64 and st["clipped_high"] == bootstrapped and st["clipped_low"] == 0
+    assert RLTAgent(tiny_cfg()).td_stats["targets"] == 0

@@ -456,7 +456,9 @@ def train_online(cfg: TrainOnlineConfig, task: str, seed: int, vla: VLA, rl_toke
 
     def save():
         learner.sync_state()  # async: the learner's agent and sampler, after it caught up
-        s["critic_health"] = critic_health(agent, buf, seed=seed)
+        # NaN (nothing measurable yet) as null: metrics.json stays strict JSON for DVC
+        s["critic_health"] = {k: None if isinstance(v, float) and math.isnan(v) else v
+                              for k, v in critic_health(agent, buf, seed=seed).items()}
         atomic_torch_save({"format": CHECKPOINT_FORMAT, "params_hash": run_hash, "task": task, "seed": seed,
                            "config": to_dict(cfg), "state": s, "agent": agent.state_dict(),
                            "buffer": buf.state_dict(), "rng": _rng_state(rng, ro)}, ckpt_path)
