@@ -1,4 +1,4 @@
-# Closer to the paper's scale (days on 2 CPU cores; hours on a cluster, see the README's Ray grid):
+# Closer to the paper's scale (days on 2 CPU cores; hours on a cluster, see docs/grid.md):
 #   dvc exp run --queue $(python -m rlt.profiles paper) && dvc queue start -j 1
 generate_demos: {episodes_critical: 200, episodes_full: 50}
 pretrain_vla: {train: {steps: 10000}}

@@ -103,7 +103,8 @@ def profiles() -> None:
     width = max((len(p.stem) for p in paths), default=0)
     for p in paths:
         click.echo(f"{p.stem.ljust(width)}  {describe(p)}")
-    click.echo(f"\nuse: dvc exp run $(python -m rlt.profiles <name>)   (profiles in {_rel(PROFILES_DIR)})")
+    click.echo(f"\nuse: dvc exp run $(python -m rlt.profiles <name>)   (each is {_rel(PROFILES_DIR)}/<name>.yaml,"
+               f" an overlay of params.yaml)")
 
 
 def _rel(path: Path) -> str:

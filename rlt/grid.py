@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import Callable
 
 import click
+from tqdm import tqdm
 
 KINDS = ("rlt", "ablation", "baseline")
 LOG_DIR = "logs/grid"
@@ -425,13 +426,19 @@ def grid(backend, address, params_path, root, only, jobs, num_cpus, num_gpus, ma
         f"local, {jobs} worker{'s' if jobs > 1 else ''}"
     click.echo(f"[grid] {len(runs)} runs on {where}; logs in {Path(root) / LOG_DIR}", err=True)
     t0 = time.perf_counter()
+    # Runs take minutes each: a bar over finished runs (each run's own progress is in its log).
+    bar = tqdm(total=len(runs), desc="grid", unit="run", file=sys.stderr, dynamic_ncols=True)
 
     def report(row: dict) -> None:
         err = f": {row['error'].splitlines()[0]}" if row["error"] else ""
-        click.echo(f"[grid] {row['run']} {row['status']} ({row['wall_seconds']:.1f} s){err}", err=True)
+        bar.write(f"[grid] {row['run']} {row['status']} ({row['wall_seconds']:.1f} s){err}", file=sys.stderr)
+        bar.update(1)
 
-    rows = run_grid(runs, params_path, root, backend=backend, jobs=jobs, address=address, num_cpus=num_cpus,
-                    num_gpus=num_gpus, max_retries=max_retries, report=report)
+    try:
+        rows = run_grid(runs, params_path, root, backend=backend, jobs=jobs, address=address, num_cpus=num_cpus,
+                        num_gpus=num_gpus, max_retries=max_retries, report=report)
+    finally:
+        bar.close()
     click.echo(format_summary(rows))
     click.echo(f"[grid] wall {time.perf_counter() - t0:.1f} s", err=True)
     if any(r["status"] == "failed" for r in rows):
