@@ -31,10 +31,10 @@ PRONG_HX, PRONG_HY, PRONG_HZ = 0.00075, 0.0032, 0.008
 PRONG_X = 0.00635  # each prong's centre at x = +-PRONG_X
 TIP_Z = -PLUG_BZ - 2 * PRONG_HZ  # prong tips in the plug frame
 # Socket: two slots in a face recessed below the strip's top.
-CLEAR_X, CLEAR_Y = 0.0004, 0.0006  # clearance per side across / along the blade
+CLEAR_X, CLEAR_Y = 0.00015, 0.00025  # clearance per side across / along the blade
 SLOT_HX, SLOT_HY = PRONG_HX + CLEAR_X, PRONG_HY + CLEAR_Y
 SLOT_DEPTH = 0.018
-FILLET = 0.0008
+FILLET = 0.0005
 FACE_Z = 0.035  # socket face height above the table
 RECESS = 0.010  # the face lies this far below the strip top (hides it from grazing views)
 STRIP_TOP = FACE_Z + RECESS
@@ -51,6 +51,13 @@ SPRING_K = 8000.0  # N/m, no preload: the capsule rests protruding, so no limit 
 # into the 1.5 mm blade (soft constraints scale with the body's mass) and can tunnel through it.
 SPRING_ARMATURE = 0.3
 SEATED_DEPTH = 0.012  # both tips this far below the face (past the springs) = plugged in
+# Retention: the seated blades must hold against a pull-out (the springs' grip), checked by
+# releasing the grasp in a copy of the state (BimanualEnv.pull_out_holds).
+PULL_OUT_N, PULL_OUT_S, PULL_OUT_RISE = 3.0, 0.1, 0.001
+# Damage: a low-passed contact force on the plug over BEND_N, or over FACE_N while the blades
+# press on the face outside their slots, bends the blades.
+BEND_N = 60.0
+FACE_N = 25.0
 SOCKET_CENTER = np.array([0.10, 0.12])
 # The plug is held with its top 5 mm inside the fingers.
 PLUG_IN_HAND = np.array([0.0, 0.0, -0.05 - PLUG_BZ + 0.005])
@@ -156,16 +163,17 @@ class ChargerEnv(BimanualEnv):
         self.socket_xy = SOCKET_CENTER + rng.uniform(-0.02, 0.02, 2)
         self.socket_yaw = rng.uniform(-0.25, 0.25)
         m.body_pos[m.body("strip").id, :2] = self.socket_xy
+        self._success_cache = (-1, False)
         m.body_quat[m.body("strip").id] = euler_to_quat(0, 0, self.socket_yaw)
         self.set_hand_pose("left", scene.HOME_POS["left"])
         if setting == "critical":
-            # Just before insertion: plug held 1.5-3 cm above the face, a few mm and degrees off.
+            # Where the critical phase starts: plug held 3-5 cm above the face, up to 1.5 cm off.
             # The yaw error reaches past what the hand's compliance corrects on contact (~0.2 rad).
             q = euler_to_quat(*rng.uniform(-0.04, 0.04, 2), self.socket_yaw + rng.uniform(-0.25, 0.25))
             in_hand = PLUG_IN_HAND + np.array([rng.uniform(-0.002, 0.002), rng.uniform(-0.0015, 0.0015), 0])
             in_hand_q = euler_to_quat(0, 0, rng.uniform(-0.05, 0.05))
             mouth = np.array([*self.socket_xy, FACE_Z])
-            tip_target = mouth + np.array([*rng.uniform(-0.006, 0.006, 2), rng.uniform(0.016, 0.028)])
+            tip_target = mouth + np.array([*rng.uniform(-0.015, 0.015, 2), rng.uniform(0.03, 0.05)])
             hand_pos = tip_target - quat_rotate(q, in_hand + quat_rotate(in_hand_q, [0, 0, TIP_Z]))
             self.set_hand_pose("right", hand_pos, q)
             self.place_in_hand("plug", in_hand, in_hand_q)
@@ -198,12 +206,28 @@ class ChargerEnv(BimanualEnv):
 
     def is_success(self) -> bool:
         # Both tips deep in the face *and* inside slot openings (no credit beside the strip);
-        # the tips are 12.7 mm apart, so they are necessarily in different slots.
-        return bool(np.all(self.prong_tips()[:, 2] < -SEATED_DEPTH) and self.tips_in_slots())
+        # the tips are 12.7 mm apart, so they are necessarily in different slots. Then the
+        # springs must grip them: a plug that is deep but loose does not count.
+        if self._success_cache[0] == self.step_count:
+            return self._success_cache[1]
+        ok = bool(np.all(self.prong_tips()[:, 2] < -SEATED_DEPTH) and self.tips_in_slots()
+                  and self.pull_out_holds("plug", "prong0_tip", PULL_OUT_N, PULL_OUT_S, PULL_OUT_RISE))
+        self._success_cache = (self.step_count, ok)
+        return ok
+
+    def damage_check(self) -> str | None:
+        if self.part_force_peak > BEND_N:
+            return "bent_prongs"
+        t = self.prong_tips()
+        on_face = (np.all(np.abs(t[:, 0]) < RIM_HX) and np.all(np.abs(t[:, 1]) < RIM_HY)
+                   and -0.002 < t[:, 2].max() < 0.0005)
+        if on_face and not self.tips_in_slots() and self.part_force_peak > FACE_N:
+            return "bent_prongs"  # pressed on the face, misaligned
+        return None
 
     def in_critical_phase(self) -> bool:
         mid = self.prong_tips().mean(axis=0)
-        return bool(self.is_grasped("plug") and np.hypot(mid[0], mid[1]) < 0.02 and mid[2] < 0.03)
+        return bool(self.is_grasped("plug") and np.hypot(mid[0], mid[1]) < 0.025 and mid[2] < 0.055)
 
     def task_failure(self) -> str | None:
         if self.is_grasped("plug"):
@@ -339,7 +363,7 @@ class ChargerTeleop(Teleoperator):
             cfg = self.config
             speed = cmd.speed if cmd.speed is not None else (
                 cfg.contact_speed if (critical or cmd.contact) else cfg.free_speed)
-            pos, _ = env.hand_pose(side)
+            pos, _ = env.target_pose(side)
             d = cfg.gain * (np.asarray(cmd.pos) - pos) / env.config.max_dpos
             # Sideways corrections never slower than the contact speed, even on a slow descent,
             # or the drifting bias of the hand noise would win.

@@ -65,7 +65,8 @@ TIP_IN_DRIVER = np.array([0.0, 0.0, -DRIVER_LEN])
 ENGAGE_LATERAL = 0.0004
 ENGAGE_HEIGHT = 0.0004
 ENGAGE_ANGLE = np.deg2rad(4.0)
-ENGAGE_FORCE = 0.5  # N of axial push needed for the bit to grip (and to turn the screw)
+ENGAGE_FORCE = 5.0  # N of axial push needed for the bit to grip (and to turn the screw)
+OVERLOAD_FORCE = 35.0  # N: pushing harder than this while turning strips the head (damage)
 CAMOUT_LATERAL = RECESS_R + 0.0004  # beyond this the tip has left the recess
 CAMOUT_HEIGHT = 0.0013  # tip lifted most of the way out of the recess
 CAMOUT_ANGLE = np.deg2rad(7.0)
@@ -131,6 +132,7 @@ class ScrewEnv(BimanualEnv):
     task_name = "screw"
     instruction = "install the screw with the screwdriver"
     graspables = (Graspable("driver", "right"),)
+    force_bodies = ("driver",)
 
     def task_xml(self) -> scene.TaskXml:
         holder = recessed_hole_geoms("holder", 0.004, 0.004, 0.01, 0.008, 0.001, top=HOLDER_TOP,
@@ -269,21 +271,22 @@ class ScrewEnv(BimanualEnv):
         self.slip = 0.0
         self.twist_rate = 0.0
         self.press = 0.0
+        self.overloaded = False
         self._prev_twist = None
         m.eq_data[self._drive_eq, 0] = 0.0
         mujoco.mj_kinematics(m, self.data)
         view_pos, view_q = self.view_pose()
         if setting == "critical":
             self.set_hand_pose("left", view_pos + rng.uniform(-0.01, 0.01, 3), view_q)
-            # Just before engagement: the bit a few mm above the recess, a few mm and degrees off.
+            # Where the critical phase starts: the bit 1-3 cm above the recess, up to 8 mm and 5 deg off.
             a = self.screw_axis()
             err_axis = np.cross(a, rng.standard_normal(3))
             err_axis /= np.linalg.norm(err_axis)
             q_driver = quat_mul(axis_angle_to_quat(err_axis * rng.uniform(0.0, np.deg2rad(5.0))),
                                 quat_mul(q_mount, euler_to_quat(0, 0, rng.uniform(-np.pi, np.pi))))
             lateral = np.cross(a, rng.standard_normal(3))
-            lateral *= rng.uniform(0.0, 0.004) / np.linalg.norm(lateral)
-            tip = self.socket_pos() + a * rng.uniform(0.005, 0.014) + lateral
+            lateral *= rng.uniform(0.0, 0.008) / np.linalg.norm(lateral)
+            tip = self.socket_pos() + a * rng.uniform(0.01, 0.03) + lateral
             # The driver sits slightly off-centre and tilted in the hand (as after a real grasp).
             rel_pos = DRIVER_IN_HAND + np.array([*rng.uniform(-0.001, 0.001, 2), 0.0])
             rel_q = euler_to_quat(*rng.uniform(-0.02, 0.02, 2), 0.0)
@@ -322,6 +325,8 @@ class ScrewEnv(BimanualEnv):
                 self.engaged = True
                 self.slip = 0.0
         else:
+            if self.press > OVERLOAD_FORCE and abs(dtw) > 0.0:
+                self.overloaded = True  # crushed the recess while turning: stripped (damage_check)
             if pressed:
                 # The bit grips: the screw follows the driver's rotation about its axis.
                 self.drive_target = float(np.clip(self.drive_target + dtw, *self._hinge_range))
@@ -343,7 +348,10 @@ class ScrewEnv(BimanualEnv):
 
     def in_critical_phase(self) -> bool:
         return bool(self.is_grasped("driver")
-                    and np.linalg.norm(self.site_pos("driver_tip") - self.socket_pos()) < 0.02)
+                    and np.linalg.norm(self.site_pos("driver_tip") - self.socket_pos()) < 0.04)
+
+    def damage_check(self) -> str | None:
+        return "stripped" if self.overloaded else None
 
     def task_failure(self) -> str | None:
         if self.is_grasped("driver"):
@@ -385,11 +393,10 @@ class ScrewTeleop(Teleoperator):
     """
 
     HOVER = RECESS_DEPTH + 0.0025  # m above the recess floor (2.5 mm above the head) where it aligns
-    PRESS = 0.001  # m below the recess floor it aims when pressing (saturates PRESS_SPEED)
-    # Translation speed while turning. The push force grows with how far the mocap target leads
-    # the blocked hand (base.py): 0.16 of the max step (0.64 mm) gives a median ~55 N push that
-    # the action noise rarely turns into a lift (at 0.12, ~35 N, the bit cams out now and then).
-    PRESS_SPEED = 0.16
+    # How far below the recess floor it aims when pressing: the drive's spring on that lag is the
+    # push (scene.K_POS: ~15 N), well above ENGAGE_FORCE and below OVERLOAD_FORCE.
+    PRESS = 0.0025
+    PRESS_SPEED = 0.16  # translation speed while turning
 
     def task_reset(self) -> None:
         self.turn_speed = float(self.rng.uniform(0.65, 0.9))  # this episode's wrist-turn effort
@@ -399,7 +406,7 @@ class ScrewTeleop(Teleoperator):
     def act(self, obs=None) -> np.ndarray:
         """Base behaviour, except that a pause while pressing keeps the bit pressed and aligned.
 
-        The base pause stops all motion, which for a mocap hand also releases the push; a person
+        The base pause stops all motion commands; a person
         pausing mid-screw keeps pushing and only stops turning (otherwise every pause cams out).
         """
         paused_before, n_pauses = self.pause_left > 0, self.stats.pauses
@@ -414,7 +421,7 @@ class ScrewTeleop(Teleoperator):
     def _servo(self, env, side, cmd, critical):
         a = super()._servo(env, side, cmd, critical)
         if isinstance(cmd, ScrewCommand) and cmd.quat is not None and cmd.axis is not None:
-            _, quat = env.hand_pose(side)
+            _, quat = env.target_pose(side)
             r = self.config.gain * rotation_error(quat, cmd.quat) / env.config.max_drot
             twist = (r @ cmd.axis) * cmd.axis
             swing = r - twist
