@@ -31,7 +31,8 @@ def dvc(cwd: Path, *args: str) -> str:
     return out.getvalue()
 
 
-def test_push_then_pull_in_a_fresh_copy(tmp_path):
+def test_push_then_pull_in_a_fresh_copy(tmp_path, monkeypatch):
+    monkeypatch.setenv("DVC_NO_ANALYTICS", "1")  # CI may have no network
     lab, remote, clone = tmp_path / "lab", tmp_path / "remote", tmp_path / "clone"
     lab.mkdir()
     # One stage writing a directory output, as the demo and VLA stages do.
