@@ -311,7 +311,7 @@ def fig_learning_curves(curves: pd.DataFrame, summary: pd.DataFrame, metric: str
     return fig
 
 
-def _speed_panel(ax, durations: pd.DataFrame, task: str, teleop_stats: dict | None) -> bool:
+def _speed_panel(ax, durations: pd.DataFrame, task: str, teleop_stats: dict | None, legend_below: bool = False) -> bool:
     d = durations[durations["task"] == task] if len(durations) else durations
     data = {s: d.loc[d["source"] == s, "critical_seconds"].to_numpy(float) for s in ("teleop", "base", "rlt")}
     if not any(len(v) for v in data.values()) and not teleop_stats:
@@ -331,14 +331,17 @@ def _speed_panel(ax, durations: pd.DataFrame, task: str, teleop_stats: dict | No
     if not len(data["teleop"]) and teleop_stats and teleop_stats.get("median_critical_seconds") is not None:
         ax.axvline(float(teleop_stats["median_critical_seconds"]), color=SPEED_COLORS["teleop"], ls=":", lw=2,
                    label=f"Teleop median {teleop_stats['median_critical_seconds']:.2f} s "
-                         f"({teleop_stats.get('episodes', '?')} episodes; per-episode times not in this checkout)")
+                         f"({teleop_stats.get('episodes', '?')} episodes)")
     if len(data["teleop"]) and len(data["rlt"]):
         faster = float(np.mean(data["rlt"] < data["teleop"].min()))
         ax.text(0.98, 0.55, f"{faster:.0%} of RLT successes faster\nthan every teleop demo", transform=ax.transAxes,
                 ha="right", va="top", fontsize=7)
     ax.set_xlabel("critical-phase seconds (successful episodes)")
     ax.set_ylabel("episodes")
-    ax.legend(fontsize=7)
+    if legend_below:
+        ax.legend(fontsize=6.5, loc="upper center", bbox_to_anchor=(0.5, -0.22), frameon=False)
+    else:
+        ax.legend(fontsize=7)
     return True
 
 
@@ -361,12 +364,12 @@ def fig_speed_by_task(durations: pd.DataFrame, teleop_stats: dict | None = None)
     teleop_stats = teleop_stats or {}
     tasks = [t for t in TASK_ORDER if (len(durations) and (durations["task"] == t).any()) or t in teleop_stats]
     tasks += [t for t in (tasks_in(durations) if len(durations) else []) if t not in tasks]
-    fig, axes = plt.subplots(1, max(len(tasks), 1), figsize=(4.2 * max(len(tasks), 1), 3.6), squeeze=False)
+    fig, axes = plt.subplots(1, max(len(tasks), 1), figsize=(4.2 * max(len(tasks), 1), 4.4), squeeze=False)
     if not tasks:
         _empty(axes[0, 0], "durations")
         return fig
     for ax, task in zip(axes[0], tasks):
-        if not _speed_panel(ax, durations, task, teleop_stats.get(task)):
+        if not _speed_panel(ax, durations, task, teleop_stats.get(task), legend_below=True):
             _empty(ax, task)
         ax.set_title(task.replace("_", " "))
     fig.tight_layout()
