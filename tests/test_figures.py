@@ -219,3 +219,39 @@ def test_videos_stage_writes_both_gifs_for_any_task(tmp_path, monkeypatch):
     assert r.exit_code == 0, r.output
     assert calls == [("base", "screw", 64), ("rlt", "screw", 64)]
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["screw_base.gif", "screw_rlt.gif"]
+
+
+def test_videos_stage_films_a_real_tiny_vla_and_rlt_actor(tmp_path):
+    """End to end on real checkpoints: test_online's tiny (VLA, RL token) and an untrained RLT actor."""
+    import sys
+    from pathlib import Path
+
+    import torch
+    import yaml
+    from click.testing import CliRunner
+    from PIL import Image
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "stages"))
+    import videos
+    from test_online import TINY_RUN, save_tiny_pair, tiny_run_config
+
+    from rlt.rl.agent import RLTAgent
+    from rlt.rl.online import run_config
+
+    (tmp_path / "vla").mkdir()
+    vla, tok = save_tiny_pair(tmp_path / "vla")
+    agent = RLTAgent(run_config(tiny_run_config(), tok, 0, "ethernet"))
+    ck = tmp_path / "runs/rlt/ethernet/0/checkpoint.pt"
+    ck.parent.mkdir(parents=True)
+    torch.save({"agent": agent.state_dict()}, ck)
+    run = {**TINY_RUN, "env": {"critical_time_limit": 0.3}}  # 15 control steps
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump({"eval_base": {"execute_steps": 10}, "train_online": run}))
+    r = CliRunner().invoke(videos.main, ["--task", "ethernet", "--params", str(tmp_path / "params.yaml"),
+                                         "--vla-dir", str(tmp_path / "vla"), "--runs-dir", str(tmp_path / "runs/rlt"),
+                                         "--out-dir", str(tmp_path / "out"), "--size", "64"], catch_exceptions=False)
+    assert r.exit_code == 0, r.output
+    from rlt.report.media import CAPTION_PX
+
+    for policy in ("base", "rlt"):
+        im = Image.open(tmp_path / "out" / f"ethernet_{policy}.gif")
+        assert im.size == (3 * 64, CAPTION_PX + 64) and im.n_frames >= 2, policy
