@@ -5,8 +5,9 @@
 
 Each stage validates its own section when it starts, but `dvc repro` starts a stage only after
 its upstream stages finished: a typo in `train_online` used to surface ~35 minutes in. This
-loads every section at once (the same dataclasses the stages load) and checks every key that
-names a task against the task registry, and returns every problem found, each naming its key.
+loads every section at once (the same dataclasses the stages load), checks every key that
+names a task against the task registry and the per-task deps that dvc.yaml must spell out, and
+returns every problem found, each naming its key.
 `python -m rlt.repro` runs it before launching anything.
 """
 
@@ -99,8 +100,43 @@ def check_params(params: dict, where: str = "params.yaml") -> list[str]:
     return problems
 
 
-def check_file(path: str | Path = "params.yaml", profile: str | None = None) -> list[str]:
-    """check_params on a params file, optionally with a profile overlay (profiles/<name>.yaml)."""
+# dvc.yaml stages that read every task of a params list but must name each task's files in
+# `deps` (DVC cannot expand a params list into deps): stage -> the list they follow.
+PER_TASK_DEPS = {"demos_report": "generate_demos.tasks", "pretrain_vla": "pretrain_vla.tasks",
+                 "pretrain_resnet": "generate_demos.tasks", "report": "generate_demos.tasks"}
+
+
+def dvc_deps_problems(params: dict, dvc_yaml: str | Path) -> list[str]:
+    """A task in a params list whose files such a stage does not depend on (its change would not
+    rerun the stage), or a dep on a task whose demos generate_demos does not make (a fresh clone
+    would never have it)."""
+    from rlt.envs.registry import TASKS
+
+    stages = (yaml.safe_load(Path(dvc_yaml).read_text()) or {}).get("stages", {})
+    problems = []
+    for stage, key in PER_TASK_DEPS.items():
+        if stage not in stages:
+            continue
+        wanted = _get(params, key)
+        if not isinstance(wanted, (list, tuple)):
+            continue
+        deps = [Path(d) for d in stages[stage].get("deps", [])]
+        named = {t for d in deps for t in TASKS if t in d.parts or d.name == f"{t}.json"}
+        for t in wanted:
+            if t in TASKS and t not in named:
+                problems.append(f"{dvc_yaml}: {stage}: deps name no file of task {t!r} (in {key}); add its "
+                                f"files as for the other tasks (DVC cannot expand a params list into deps)")
+        made = _get(params, "generate_demos.tasks") or []  # the tasks whose demos a clone makes
+        for t in sorted(named - set(made)):
+            problems.append(f"{dvc_yaml}: {stage}: deps name files of task {t!r}, which generate_demos.tasks "
+                            f"does not list; remove them (a fresh clone would not make them)")
+    return problems
+
+
+def check_file(path: str | Path = "params.yaml", profile: str | None = None,
+               dvc_yaml: str | Path | None = None) -> list[str]:
+    """check_params on a params file, optionally with a profile overlay (profiles/<name>.yaml),
+    plus dvc_deps_problems against `dvc_yaml` (default: the dvc.yaml beside the params, if any)."""
     path = Path(path)
     try:
         params = yaml.safe_load(path.read_text()) or {}
@@ -113,4 +149,8 @@ def check_file(path: str | Path = "params.yaml", profile: str | None = None) -> 
         from rlt.profiles import load_profile, merged
 
         params, where = merged(load_profile(profile), params), f"{path} + profile {profile}"
-    return check_params(params, where)
+    problems = check_params(params, where)
+    dvc_yaml = Path(dvc_yaml) if dvc_yaml else path.parent / "dvc.yaml"
+    if dvc_yaml.exists() and not problems:  # task lists are known good by now
+        problems += dvc_deps_problems(params, dvc_yaml)
+    return problems

@@ -58,6 +58,17 @@ def test_check_lists_every_problem_with_its_key(tmp_path):
     assert "5 problem(s)" in r.output
 
 
+def test_check_names_the_per_task_deps_dvc_yaml_must_spell_out(tmp_path):
+    dvc = yaml.safe_load((ROOT / "dvc.yaml").read_text())
+    dvc["stages"]["pretrain_vla"]["deps"].remove("data/demos/screw")  # a task's files left out
+    (tmp_path / "dvc.yaml").write_text(yaml.safe_dump(dvc))
+    path = write_params(tmp_path, lambda p: p["generate_demos"].update(tasks=["ethernet", "charger", "screw"]))
+    r = CliRunner().invoke(cli, ["check", "--params", str(path)])
+    assert r.exit_code == 1
+    assert "pretrain_vla: deps name no file of task 'screw'" in r.output, r.output
+    assert "demos_report: deps name files of task 'zip_tie', which generate_demos.tasks does not list" in r.output
+
+
 def test_repro_checks_params_before_launching_anything(tmp_path, monkeypatch):
     write_params(tmp_path, typos)
     monkeypatch.chdir(tmp_path)  # no DVC repo here: a launch would fail differently
