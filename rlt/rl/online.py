@@ -12,14 +12,19 @@
               the simulated operator takes over if the policy is clearly failing
               (rlt/rl/interventions.py), else the actor samples a chunk of C actions;
       every executed RL-segment step goes to the stride-2 chunk replay (human actions replace
-              the reference); only those steps are stored and trained on;
+              the reference), with the reference chunk aligned with it at the steps a
+              transition starts on (a fresh VLA sample at each stride offset); only those steps
+              are stored and trained on;
       after every chunk: the learner catches up to `utd_ratio` critic updates per stored
               transition (`learner: sync`, deterministic), or a learner process trains
               meanwhile and the rollout picks up its newest actor weights (`learner: async`;
               `async_split` puts critic and actor updates in two processes; rlt/rl/learner.py);
+    learning starts: the per-feature statistics of x are fitted on the warmup data and frozen;
     every `eval_every` episodes: deterministic actor on fixed evaluation seeds (the same seeds
-              as the base VLA's `eval_base`), no interventions, nothing stored;
-    every `checkpoint_every` episodes: an atomic checkpoint keyed by the run's params hash.
+              as the base VLA's `eval_base`), no interventions, nothing stored; the final round
+              evaluates every setting on eval_base's full 50 (critical) / 20 (full) seeds;
+    every `checkpoint_every` episodes: an atomic checkpoint keyed by the run's params hash, and
+              the critic's health (Q on the data vs its Monte-Carlo return, clipped TD targets).
 
 The DVC results use the synchronous loop (same seed, same result); the paper runs rollout and
 learner asynchronously, which `learner: async` does with a second process.
