@@ -1,5 +1,7 @@
 """Every registered task: compiles, steps cleanly, validates actions, is deterministic, and its
-success detector agrees with the teleoperator (fires) and a do-nothing policy (never fires)."""
+success detector agrees with the teleoperator (fires) and a do-nothing policy (never fires).
+The difficulty is pinned too: a blind plunge fails (by damage), a lateral servo without yaw
+is clearly below the operator, the operator's rates hold, the detectors tell set states apart."""
 
 from __future__ import annotations
 
@@ -94,19 +96,195 @@ def test_same_seed_same_trajectory(task):
             np.testing.assert_array_equal(oa[cam], ob[cam])
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-@pytest.mark.parametrize("task", ALL_TASKS)
-def test_teleop_succeeds_in_critical_setting(task, seed):
-    require_task(task)
-    env = make_env(task, "critical", render=False)
-    obs, info = env.reset(seed=seed)
-    tel = make_teleop(env, seed=seed)
-    for _ in range(env.time_limit_steps):
-        obs, reward, terminated, truncated, info = env.step(tel.act(obs))
+def run_episode(env, policy, seed: int, setting: str = "critical", max_steps: int | None = None) -> dict:
+    """Roll out `policy(env, obs) -> action` from a seeded reset; the last info."""
+    obs, info = env.reset(seed=seed, options={"setting": setting})
+    for _ in range(min(env.time_limit_steps, max_steps or env.time_limit_steps)):
+        obs, reward, terminated, truncated, info = env.step(policy(env, obs))
         if terminated or truncated:
             break
-    assert info["success"] and reward == 1.0, f"{task} seed {seed}: teleop did not succeed: {info}"
-    assert info["critical_phase"]
+    return info
+
+
+def teleop_policy(seed: int):
+    tel = {}
+
+    def act(env, obs):
+        if "t" not in tel:
+            tel["t"] = make_teleop(env, seed=seed)
+        return tel["t"].act(obs)
+
+    return act
+
+
+# Seeds of the difficulty tests: not the ones any reported number uses (eval seeds start at 0).
+DIFFICULTY_SEEDS = range(5000, 5020)
+
+
+@pytest.mark.parametrize("task", ALL_TASKS)
+def test_teleop_success_rates(task):
+    """The operator still succeeds in >= 90 % of critical and >= 80 % of full-task episodes
+    (10 and 5 here; `demos_report` measures 50 of each)."""
+    require_task(task)
+    env = make_env(task, "critical", render=False)
+    crit = [run_episode(env, teleop_policy(s), s)["success"] for s in range(5000, 5010)]
+    full = [run_episode(env, teleop_policy(s), s, "full")["success"] for s in range(5000, 5005)]
+    assert sum(crit) >= 9, f"{task}: teleop critical success {sum(crit)}/10"
+    assert sum(full) >= 4, f"{task}: teleop full-task success {sum(full)}/5"
+
+
+def push_only(env, obs):
+    """Close both grippers and push the right hand straight down at full speed: a blind plunge."""
+    a = np.zeros(ACTION_DIM)
+    a[6] = a[13] = 1.0
+    a[9] = -1.0
+    return a
+
+
+@pytest.mark.parametrize("task", ["ethernet", "charger", "screw"])
+def test_blind_plunge_fails(task):
+    """A push-only policy succeeds in under 5 % of 20 critical resets (here: none), and on the
+    connectors it fails by damage, not by timing out: the force is what breaks them."""
+    require_task(task)
+    env = make_env(task, "critical", render=False)
+    # 4 s is long past where a constant push settles (blocked, damaged or through in < 1.5 s).
+    infos = [run_episode(env, push_only, s, max_steps=200) for s in DIFFICULTY_SEEDS]
+    assert sum(i["success"] for i in infos) == 0, f"{task}: a blind plunge seated {sum(i['success'] for i in infos)}/20"
+    if task != "screw":
+        damaged = sum(i["failure_reason"] in ("bent_pins", "cracked_latch", "bent_prongs") for i in infos)
+        assert damaged >= 15, f"{task}: only {damaged}/20 plunges ended in damage: {[i['failure_reason'] for i in infos]}"
+
+
+def lateral_servo(env, obs):
+    """Centre the part over the opening (privileged state), then push down at full speed; no yaw."""
+    a = np.zeros(ACTION_DIM)
+    a[6] = a[13] = 1.0
+    if env.task_name == "ethernet":
+        p, yaw = env.plug_tip_in_port(), env.port_yaw
+    else:
+        p, yaw = env.prong_tips().mean(axis=0), env.socket_yaw
+    c, s = np.cos(yaw), np.sin(yaw)
+    w = np.array([c * p[0] - s * p[1], s * p[0] + c * p[1]])
+    a[7:9] = np.clip(-w / env.config.max_dpos, -1, 1)
+    a[9] = -1.0 if np.hypot(*w) < 0.001 else 0.0
+    return a
+
+
+@pytest.mark.parametrize("task", ["ethernet", "charger"])
+def test_lateral_servo_without_yaw_is_clearly_worse_than_the_operator(task):
+    require_task(task)
+    env = make_env(task, "critical", render=False)
+    servo = sum(run_episode(env, lateral_servo, s)["success"] for s in DIFFICULTY_SEEDS[:10])
+    assert servo <= 5, f"{task}: a lateral servo without yaw seated {servo}/10 (the teleop: >= 9/10)"
+
+
+def test_damage_is_named_and_ends_the_episode():
+    """Ethernet pressed on the rim, misaligned, bends the pins; the reason is in info."""
+    require_task("ethernet")
+    env = make_env("ethernet", "critical", render=False)
+    info = run_episode(env, push_only, 5000)
+    assert info["failure"] and info["failure_reason"] in ("bent_pins", "cracked_latch")
+    assert info["part_force"] > 15.0
+
+
+def test_screw_overload_strips():
+    """Engaged, then pushed with the drive's full force while turning: the head strips."""
+    require_task("screw")
+    env = make_env("screw", "critical", render=False)
+    obs, _ = env.reset(seed=5001)
+    tel = make_teleop(env, seed=5001)
+    for _ in range(env.time_limit_steps):
+        if env.engaged:
+            break
+        obs, *_ = env.step(tel.act(obs))
+    assert env.engaged
+    a_axis = env.screw_axis()
+    info = {}
+    for _ in range(60):
+        a = np.zeros(ACTION_DIM)
+        a[6] = a[13] = 1.0
+        a[7:10] = -a_axis  # full push along the screw axis
+        a[10:13] = -0.5 * a_axis  # and turn
+        _, _, terminated, _, info = env.step(a)
+        if terminated:
+            break
+    assert info["failure_reason"] == "stripped", info["failure_reason"]
+
+
+def _seated(task: str, seed: int = 5002):
+    """An env in which the operator has just succeeded."""
+    env = make_env(task, "critical", render=False)
+    info = run_episode(env, teleop_policy(seed), seed)
+    assert info["success"], f"{task}: teleop failed on seed {seed}"
+    return env
+
+
+@pytest.mark.parametrize("task", ALL_TASKS)
+def test_detectors_on_set_states(task):
+    """is_success / failure_reason on states a detector must tell apart: seated, dropped (the
+    gripper opened long enough), a hand under the table, and the untouched critical reset."""
+    require_task(task)
+    env = _seated(task)
+    assert env.is_success() and env.failure_reason() is None
+    env.reset(seed=5003)
+    assert not env.is_success() and env.failure_reason() is None  # a near-miss start: neither
+    still = np.zeros(ACTION_DIM)
+    for _ in range(20):  # open both grippers: the part drops after the jaws' travel
+        _, _, terminated, _, info = env.step(still)
+        if terminated:
+            break
+    assert info["failure_reason"] == "dropped", info["failure_reason"]
+    env.reset(seed=5003)
+    env.set_hand_pose("left", [0.0, 0.0, -0.05])
+    import mujoco
+
+    mujoco.mj_forward(env.model, env.data)
+    assert env.failure_reason() == "hand_under_table"
+
+
+def test_gripper_release_takes_time():
+    """One step of "open" does not drop the part (a real gripper travels); 0.3 s of it does."""
+    require_task("ethernet")
+    env = make_env("ethernet", "critical", render=False)
+    env.reset(seed=5004)
+    hold = np.zeros(ACTION_DIM)
+    hold[6] = hold[13] = 1.0
+    env.step(np.zeros(ACTION_DIM))
+    env.step(hold)
+    assert env.is_grasped("plug")
+    for _ in range(15):  # the jaws open below the release point in ~0.2 s
+        env.step(np.zeros(ACTION_DIM))
+    assert not env.is_grasped("plug")
+
+
+@pytest.mark.parametrize("task", ["ethernet", "charger"])
+def test_near_miss_at_the_mouth_is_neither(task):
+    """The part held 1 mm off-centre just above the opening: not seated, not failed; a plug
+    pushed in 1 mm short of the seat is deep but not latched: not a success."""
+    require_task(task)
+    env = _seated(task)
+    assert env.is_success()
+    # Lift the seated part 1.5 mm: deep, aligned, but short of the latch / the springs' grip.
+    for _ in range(15):
+        a = np.zeros(ACTION_DIM)
+        a[6] = a[13] = 1.0
+        a[9] = 0.05
+        env.step(a)
+    assert not env.is_success() and env.failure_reason() is None
+
+
+@pytest.mark.parametrize("task", ALL_TASKS)
+def test_extreme_actions_stay_finite_and_warning_free(task):
+    """Bang-bang actions at the limits (every dim at +-1, switching each step) for 2 s."""
+    require_task(task)
+    env = make_env(task, "critical", render=False)
+    env.reset(seed=5005)
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        a = rng.choice([-1.0, 1.0], ACTION_DIM)
+        obs, _, _, _, info = env.step(a)
+        assert np.all(np.isfinite(obs["proprio"]))
+    assert np.all(np.isfinite(env.data.qpos)) and warnings_of(env) == {}
 
 
 @pytest.mark.parametrize("setting", SETTINGS)

@@ -66,7 +66,7 @@ ENGAGE_LATERAL = 0.0004
 ENGAGE_HEIGHT = 0.0004
 ENGAGE_ANGLE = np.deg2rad(4.0)
 ENGAGE_FORCE = 5.0  # N of axial push needed for the bit to grip (and to turn the screw)
-OVERLOAD_FORCE = 35.0  # N: pushing harder than this while turning strips the head (damage)
+OVERLOAD_FORCE = 25.0  # N: pushing harder than this while turning strips the head (damage)
 CAMOUT_LATERAL = RECESS_R + 0.0004  # beyond this the tip has left the recess
 CAMOUT_HEIGHT = 0.0013  # tip lifted most of the way out of the recess
 CAMOUT_ANGLE = np.deg2rad(7.0)
@@ -394,8 +394,8 @@ class ScrewTeleop(Teleoperator):
 
     HOVER = RECESS_DEPTH + 0.0025  # m above the recess floor (2.5 mm above the head) where it aligns
     # How far below the recess floor it aims when pressing: the drive's spring on that lag is the
-    # push (scene.K_POS: ~15 N), well above ENGAGE_FORCE and below OVERLOAD_FORCE.
-    PRESS = 0.0025
+    # push (scene.K_POS: ~11 N), well above ENGAGE_FORCE and below OVERLOAD_FORCE.
+    PRESS = 0.0018
     PRESS_SPEED = 0.16  # translation speed while turning
 
     def task_reset(self) -> None:
