@@ -156,7 +156,8 @@ def main():
         # share of the wall time too.
         tail = res["learner"]["catch_up_seconds"] if mode != "sync" else 0.0
         prec = res["summary"]["precision"]
-        print(f"[{mode} learner, {prec}, cpu {cap}] online RL ({len(train)} episodes, {robot:.1f} robot s in {wall:.1f} wall s"
+        print(f"[{mode} learner, {prec}, cpu {cap}] online RL ({len(train)} episodes, {robot:.1f} robot s in "
+              f"{wall:.1f} wall s"
               + (f" + {tail:.1f} s of the learner's final catch-up" if mode != "sync" else "")
               + f"): {robot / (wall + tail):.2f} robot s per wall s")
         print(f"  learner: {timing['n']} updates in {timing['s']:.1f} s = {ups:.1f} updates/s wall "

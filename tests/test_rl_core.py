@@ -557,7 +557,8 @@ def test_with_a_constant_critic_beta_alone_pulls_the_actor_to_the_reference(beta
 
     def dist():
         with torch.no_grad():
-            return bc_distance(agent.actor(batch["x"], batch["reference"]), batch["reference"], "step_mean").mean().item()
+            mean = agent.actor(batch["x"], batch["reference"])
+            return bc_distance(mean, batch["reference"], "step_mean").mean().item()
 
     before, params0 = dist(), [p.clone() for p in agent.actor.parameters()]
     critic0 = [p.clone() for p in agent.critic.parameters()]

@@ -9,14 +9,14 @@ does one actor update; the target critics move by Polyak averaging after every c
     actor:   a ~ pi(x, dropout(ref)),  L_pi = mean[-Q_1(x, a) + beta * ||a - ref||^2]
 
 ref' is the stored reference chunk at x' and enters the target actor undropped (at inference
-the reference is always present).
+the reference is always present). Reference dropout zeroes the whole reference chunk of a
+random `reference_dropout` fraction of the actor batch; the BC term always uses the true one.
 
 State normalization (`RLTConfig.state_norm`, default "standardize"): per-feature statistics of x
 set once by `fit_state_normalization` from the warmup data, frozen for the run, saved with the
 networks. Precision: fp32 unless bf16 autocast is requested and the CPU runs it natively
 (rlt/rl/precision.py). Critic health: every TD target counts whether the [target_min,
-target_max] bound clipped it (`td_stats`), a result of the run (rlt/rl/health.py). Reference dropout zeroes the whole reference chunk of a
-random `reference_dropout` fraction of the actor batch; the BC term always uses the true one.
+target_max] bound clipped it (`td_stats`), a result of the run (rlt/rl/health.py).
 """
 
 from __future__ import annotations
@@ -155,7 +155,8 @@ class RLTAgent:
         if not mods:
             return
         if self.state_normalization_fitted:
-            raise RuntimeError("RLTAgent.fit_state_normalization: already fitted (the statistics are frozen for the run)")
+            raise RuntimeError("RLTAgent.fit_state_normalization: already fitted "
+                               "(the statistics are frozen for the run)")
         xs = torch.as_tensor(np.asarray(xs, np.float32))
         if xs.dim() != 2 or xs.shape[1] != self.cfg.state_dim or xs.shape[0] < 2:
             raise ValueError(f"fit_state_normalization: need (N >= 2, state_dim={self.cfg.state_dim}) states, "
