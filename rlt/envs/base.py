@@ -160,6 +160,7 @@ class BimanualEnv(gym.Env):
         self._target_pos, self._target_quat = np.zeros((n, 3)), np.tile([1.0, 0, 0, 0], (n, 1))
         self._prev_target_pos, self._prev_target_quat = self._target_pos.copy(), self._target_quat.copy()
         self._target_vel, self._target_rotvel = np.zeros((n, 3)), np.zeros((n, 3))
+        self._buf_err, self._buf_quat, self._buf_w = np.zeros(3), np.zeros(4), np.zeros(3)
         self._grip = np.zeros(n)  # jaw closure per hand, 0 open .. 1 closed; travels at a finite rate
         self.part_force = 0.0  # low-passed contact force on the part (N)
         self.part_force_peak = 0.0  # its peak over the last control step
@@ -292,22 +293,26 @@ class BimanualEnv(gym.Env):
         ) * scene.CONTROL_HZ
 
     def _impedance(self, alpha: float) -> None:
-        """Spring-damper wrench on each hand toward its (interpolated) target, norm-capped like an
-        arm under impedance control: F = K (x* - x) + D (v* - v), |F| <= F_CAP; same for torque."""
-        d = self.data
+        """Spring-damper wrench on each hand toward its target, norm-capped like an arm under
+        impedance control: F = K (x* - x) + D (v* - v), |F| <= F_CAP; the same for the torque.
+        The position target sweeps from the previous to the new one within the control step
+        (`alpha` in (0, 1]); the orientation target steps (<= max_drot, the damping smooths it).
+        This runs every substep, so it uses MuJoCo's C quaternion helpers and no allocations."""
+        d, err, e, w = self.data, self._buf_err, self._buf_quat, self._buf_w
         for i in range(len(scene.HAND_SIDES)):
             hid, dof = self._hand_ids[i], self._hand_dof[i]
             p_t = self._prev_target_pos[i] + alpha * (self._target_pos[i] - self._prev_target_pos[i])
-            q_t = quat_mul(axis_angle_to_quat(alpha * self._target_rotvel[i] / scene.CONTROL_HZ),
-                           self._prev_target_quat[i])
             f = scene.K_POS * (p_t - d.xpos[hid]) + scene.D_POS * (self._target_vel[i] - d.qvel[dof : dof + 3])
-            w = d.xmat[hid].reshape(3, 3) @ d.qvel[dof + 3 : dof + 6]  # free joint: local angular velocity
-            t = scene.K_ROT * rotation_error(d.xquat[hid], q_t) + scene.D_ROT * (self._target_rotvel[i] - w)
-            nf, nt = np.linalg.norm(f), np.linalg.norm(t)
-            if nf > scene.F_CAP:
-                f *= scene.F_CAP / nf
-            if nt > scene.T_CAP:
-                t *= scene.T_CAP / nt
+            mujoco.mju_negQuat(e, d.xquat[hid])
+            mujoco.mju_mulQuat(e, self._target_quat[i], e)
+            mujoco.mju_quat2Vel(err, e, 1.0)  # world-frame rotation vector from the hand to its target
+            mujoco.mju_rotVecQuat(w, d.qvel[dof + 3 : dof + 6], d.xquat[hid])  # free joint: local -> world
+            t = scene.K_ROT * err + scene.D_ROT * (self._target_rotvel[i] - w)
+            nf, nt = float(f @ f), float(t @ t)
+            if nf > scene.F_CAP**2:
+                f *= scene.F_CAP / nf**0.5
+            if nt > scene.T_CAP**2:
+                t *= scene.T_CAP / nt**0.5
             d.xfrc_applied[hid, :3] = f
             d.xfrc_applied[hid, 3:] = t
 
