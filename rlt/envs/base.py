@@ -20,6 +20,7 @@ Each episode runs in one of two settings (Sec. V-A of the paper):
 
 from __future__ import annotations
 
+import math
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -160,7 +161,9 @@ class BimanualEnv(gym.Env):
         self._target_pos, self._target_quat = np.zeros((n, 3)), np.tile([1.0, 0, 0, 0], (n, 1))
         self._prev_target_pos, self._prev_target_quat = self._target_pos.copy(), self._target_quat.copy()
         self._target_vel, self._target_rotvel = np.zeros((n, 3)), np.zeros((n, 3))
-        self._buf_err, self._buf_quat, self._buf_w = np.zeros(3), np.zeros(4), np.zeros(3)
+        d = self.data  # views into MjData's buffers (they live as long as `data`): cheap per substep
+        self._hand_views = [(d.xpos[h], d.xquat[h], d.qvel[dof : dof + 6], d.xfrc_applied[h])
+                            for h, dof in zip(self._hand_ids, self._hand_dof)]
         self._grip = np.zeros(n)  # jaw closure per hand, 0 open .. 1 closed; travels at a finite rate
         self.part_force = 0.0  # low-passed contact force on the part (N)
         self.part_force_peak = 0.0  # its peak over the last control step
@@ -297,24 +300,34 @@ class BimanualEnv(gym.Env):
         impedance control: F = K (x* - x) + D (v* - v), |F| <= F_CAP; the same for the torque.
         The position target sweeps from the previous to the new one within the control step
         (`alpha` in (0, 1]); the orientation target steps (<= max_drot, the damping smooths it).
-        This runs every substep, so it uses MuJoCo's C quaternion helpers and no allocations."""
-        d, err, e, w = self.data, self._buf_err, self._buf_quat, self._buf_w
-        for i in range(len(scene.HAND_SIDES)):
-            hid, dof = self._hand_ids[i], self._hand_dof[i]
-            p_t = self._prev_target_pos[i] + alpha * (self._target_pos[i] - self._prev_target_pos[i])
-            f = scene.K_POS * (p_t - d.xpos[hid]) + scene.D_POS * (self._target_vel[i] - d.qvel[dof : dof + 3])
-            mujoco.mju_negQuat(e, d.xquat[hid])
-            mujoco.mju_mulQuat(e, self._target_quat[i], e)
-            mujoco.mju_quat2Vel(err, e, 1.0)  # world-frame rotation vector from the hand to its target
-            mujoco.mju_rotVecQuat(w, d.qvel[dof + 3 : dof + 6], d.xquat[hid])  # free joint: local -> world
-            t = scene.K_ROT * err + scene.D_ROT * (self._target_rotvel[i] - w)
-            nf, nt = float(f @ f), float(t @ t)
-            if nf > scene.F_CAP**2:
-                f *= scene.F_CAP / nf**0.5
-            if nt > scene.T_CAP**2:
-                t *= scene.T_CAP / nt**0.5
-            d.xfrc_applied[hid, :3] = f
-            d.xfrc_applied[hid, 3:] = t
+        It runs every substep: plain float arithmetic on views of MjData cached at reset is
+        several times cheaper here than NumPy on 3-vectors."""
+        K, D, Kr, Dr = scene.K_POS, scene.D_POS, scene.K_ROT, scene.D_ROT
+        for i, (xpos, xquat, qvel, xfrc) in enumerate(self._hand_views):
+            p0, p1, v_t = self._prev_target_pos[i].tolist(), self._target_pos[i].tolist(), self._target_vel[i].tolist()
+            x, v = xpos.tolist(), qvel.tolist()
+            f = [K * (p0[k] + alpha * (p1[k] - p0[k]) - x[k]) + D * (v_t[k] - v[k]) for k in range(3)]
+            # Rotation error: the rotation vector of q* conj(q) (world frame, shortest way round).
+            qw, qx, qy, qz = xquat.tolist()
+            tw, tx, ty, tz = self._target_quat[i].tolist()
+            ew = tw * qw + tx * qx + ty * qy + tz * qz
+            ex, ey, ez = qw * tx - tw * qx - (ty * qz - tz * qy), qw * ty - tw * qy - (tz * qx - tx * qz), \
+                qw * tz - tw * qz - (tx * qy - ty * qx)
+            if ew < 0.0:
+                ew, ex, ey, ez = -ew, -ex, -ey, -ez
+            sn = math.sqrt(ex * ex + ey * ey + ez * ez)
+            g = 2.0 * math.atan2(sn, ew) / sn if sn > 1e-12 else 2.0
+            # Free joint: the angular velocity is in the body frame; rotate it by q into the world.
+            wx, wy, wz = v[3], v[4], v[5]
+            cx, cy, cz = qy * wz - qz * wy, qz * wx - qx * wz, qx * wy - qy * wx
+            wx, wy, wz = (wx + 2 * (qw * cx + qy * cz - qz * cy), wy + 2 * (qw * cy + qz * cx - qx * cz),
+                          wz + 2 * (qw * cz + qx * cy - qy * cx))
+            r_t = self._target_rotvel[i].tolist()
+            t = [Kr * g * ex + Dr * (r_t[0] - wx), Kr * g * ey + Dr * (r_t[1] - wy), Kr * g * ez + Dr * (r_t[2] - wz)]
+            nf, nt = math.sqrt(f[0] ** 2 + f[1] ** 2 + f[2] ** 2), math.sqrt(t[0] ** 2 + t[1] ** 2 + t[2] ** 2)
+            cf = scene.F_CAP / nf if nf > scene.F_CAP else 1.0
+            ct = scene.T_CAP / nt if nt > scene.T_CAP else 1.0
+            xfrc[:] = (f[0] * cf, f[1] * cf, f[2] * cf, t[0] * ct, t[1] * ct, t[2] * ct)
 
     def _finger_closed_width(self, side: str) -> float:
         """Finger opening when closed: the held object's half-width, else fully shut."""
