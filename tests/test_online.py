@@ -183,7 +183,7 @@ def test_stored_references_are_one_vla_chunk_aligned_with_the_start(warmup_episo
     ro, row, handed = warmup_episode
     C = ro.frozen.chunk
     d = ro.buffer.get(slice(0, len(ro.buffer)))
-    assert row["steps"] == 75 and len(d["x"]) == 38  # t = 0, 2, ..., 74
+    assert len(d["x"]) == len(range(0, row["steps"], 2)) > C  # t = 0, 2, ...: several chunks
     by_x = {x.tobytes(): ref for x, ref in handed}
     assert len(by_x) == len(handed)  # every step's x is distinct: the lookup below is unambiguous
     for i in range(len(d["x"])):
@@ -197,10 +197,11 @@ def test_stored_references_are_one_vla_chunk_aligned_with_the_start(warmup_episo
 def test_windows_past_the_episode_end_keep_the_gripper_closed(warmup_episode):
     """Issue 19, zero padding: zero is 'open the gripper'. The tiny VLA holds both grippers
     closed (+1); the windows that run past the time limit must not end in an open gripper."""
-    ro, _, _ = warmup_episode
+    ro, row, _ = warmup_episode
+    C = ro.frozen.chunk
     d = ro.buffer.get(slice(0, len(ro.buffer)))
-    short = np.flatnonzero(d["n_valid"] < ro.frozen.chunk)
-    assert len(short) == 5
+    short = np.flatnonzero(d["n_valid"] < C)
+    assert len(short) == len([t for t in range(0, row["steps"], 2) if t + C > row["steps"]]) > 0
     for i in short:
         n = d["n_valid"][i]
         assert (d["action"][i, n:][:, [6, 13]] > 0.9).all(), f"transition {i}: padded gripper opened"
