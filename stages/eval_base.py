@@ -3,7 +3,8 @@
     python stages/eval_base.py --task ethernet [--params params.yaml]
 
 Writes reports/base/<task>/episodes.parquet (one row per episode) and
-reports/base/<task>/metrics.json (success rate, throughput per 10 min, mean steps per setting).
+reports/base/<task>/metrics.json (success rate, throughput per 10 min, mean steps per setting, and
+where episodes end: outcome and furthest phase counts, the critical-phase handover rate).
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import pandas as pd
 from _common import load_params, require_files, write_json
 from rlt.envs.base import SETTINGS
 from rlt.envs.registry import TASKS
-from rlt.eval.metrics import summarize
+from rlt.eval.metrics import episode_ends, summarize
 from rlt.eval.vla_eval import EvalBaseConfig, evaluate_vla
 
 
@@ -55,7 +56,8 @@ def main(task: str, params_path: str, vla_dir: str, report_dir: str) -> None:
     summary = summarize(df).astype(object).where(lambda d: d.notna(), None)
     write_json(out / "metrics.json", {"task": task, "vla": str(vla_path), "execute_steps": cfg.execute_steps,
                                       "wall_seconds": round(time.perf_counter() - t0, 1),
-                                      "settings": {r["setting"]: r for r in summary.to_dict("records")}})
+                                      "settings": {r["setting"]: r for r in summary.to_dict("records")},
+                                      "episode_ends": episode_ends(df)})
     click.echo(summary.to_string(index=False), err=True)
 
 

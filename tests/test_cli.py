@@ -219,7 +219,7 @@ def test_readme_opens_with_the_two_commands_and_ci_runs_the_second():
 
 
 # Pages other sessions are writing; drop a name here once its page is committed.
-PENDING_PAGES = {"docs/tasks.md"}
+PENDING_PAGES: set[str] = set()
 
 
 @pytest.mark.parametrize("page", ["README.md", *sorted(str(p.relative_to(ROOT)) for p in (ROOT / "docs").glob("*.md"))])

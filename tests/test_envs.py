@@ -141,18 +141,18 @@ def push_only(env, obs):
     return a
 
 
-@pytest.mark.parametrize("task", ["ethernet", "charger", "screw"])
+@pytest.mark.parametrize("task", ALL_TASKS)
 def test_blind_plunge_fails(task):
-    """A push-only policy succeeds in under 5 % of 20 critical resets (here: none), and on the
-    connectors it fails by damage, not by timing out: the force is what breaks them."""
+    """A push-only policy succeeds in under 5 % of critical resets (40 here: at most 1), and on
+    the connectors it fails by damage, not by timing out: the force is what breaks them."""
     require_task(task)
     env = make_env(task, "critical", render=False)
     # 4 s is long past where a constant push settles (blocked, damaged or through in < 1.5 s).
-    infos = [run_episode(env, push_only, s, max_steps=200) for s in DIFFICULTY_SEEDS]
-    assert sum(i["success"] for i in infos) == 0, f"{task}: a blind plunge seated {sum(i['success'] for i in infos)}/20"
-    if task != "screw":
+    infos = [run_episode(env, push_only, s, max_steps=200) for s in range(5000, 5040)]
+    assert sum(i["success"] for i in infos) <= 1, f"{task}: a blind plunge seated {sum(i['success'] for i in infos)}/40"
+    if task in ("ethernet", "charger"):
         damaged = sum(i["failure_reason"] in ("bent_pins", "cracked_latch", "bent_prongs") for i in infos)
-        assert damaged >= 15, f"{task}: only {damaged}/20 plunges ended in damage: {[i['failure_reason'] for i in infos]}"
+        assert damaged >= 30, f"{task}: only {damaged}/40 plunges ended in damage: {[i['failure_reason'] for i in infos]}"
 
 
 def lateral_servo(env, obs):
@@ -259,9 +259,18 @@ def test_gripper_release_takes_time():
 
 @pytest.mark.parametrize("task", ["ethernet", "charger"])
 def test_near_miss_at_the_mouth_is_neither(task):
-    """The part held 1 mm off-centre just above the opening: not seated, not failed; a plug
-    pushed in 1 mm short of the seat is deep but not latched: not a success."""
+    """The part at the mouth, not yet in: not seated, not failed; a seated part lifted 1.5 mm
+    (deep, aligned, but short of the latch or the springs' grip): not a success either."""
     require_task(task)
+    env = make_env(task, "critical", render=False)
+    obs, _ = env.reset(seed=5006)
+    tel = make_teleop(env, seed=5006)
+    for _ in range(env.time_limit_steps):
+        obs, _, terminated, _, info = env.step(tel.act(obs))
+        if info["task_state"]["tip_depth"] > -0.002 or terminated:
+            break
+    assert -0.002 < info["task_state"]["tip_depth"] < 0.002, info["task_state"]  # at the mouth
+    assert not env.is_success() and env.failure_reason() is None
     env = _seated(task)
     assert env.is_success()
     # Lift the seated part 1.5 mm: deep, aligned, but short of the latch / the springs' grip.
@@ -336,3 +345,35 @@ def test_teleop_takes_over_mid_episode(task):
     while not (terminated or truncated):
         _, _, terminated, truncated, info = env.step(tel.act())
     assert info["success"], f"{task}: teleop did not recover (failure={info['failure']}, step={info['step']})"
+
+
+def test_evaluation_rows_say_where_and_how_episodes_end():
+    """rlt.eval.rollout rows carry the outcome (success / timeout / failure name), the furthest
+    phase and whether the critical-phase detector handed over; episode_ends counts them."""
+    import pandas as pd
+
+    from rlt.eval.metrics import episode_ends
+    from rlt.eval.rollout import run_episode as rollout_episode
+
+    require_task("ethernet")
+    env = make_env("ethernet", "critical", render=False)
+
+    class Push:
+        def reset(self, seed=None):
+            pass
+
+        def act(self, obs):
+            return push_only(env, obs)
+
+    class Teleop:
+        def reset(self, seed=None):
+            self.tel = make_teleop(env, seed=seed)
+
+        def act(self, obs):
+            return self.tel.act(obs)
+
+    rows = [rollout_episode(env, Push(), 5000), rollout_episode(env, Teleop(), 5001, "full")]
+    assert rows[0]["outcome"] in ("bent_pins", "cracked_latch") and rows[0]["furthest_phase"] == "critical"
+    assert rows[1]["outcome"] == "success" and rows[1]["handed_over"] and rows[1]["furthest_phase"] == "critical"
+    ends = episode_ends(pd.DataFrame(rows))
+    assert ends["full"]["outcomes"] == {"success": 1} and ends["critical"]["handover_rate"] == 1.0

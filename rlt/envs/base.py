@@ -40,6 +40,7 @@ ARM_ACTION_DIM = 7
 PROPRIO_DIM = 28
 CAMERAS = ("base", "left_wrist", "right_wrist")
 SETTINGS = ("critical", "full")
+PHASES = ("approach", "grasp", "transport", "critical")  # BimanualEnv.phase, in task order
 
 
 @dataclass(frozen=True)
@@ -122,6 +123,18 @@ class BimanualEnv(gym.Env):
     def task_state(self) -> dict[str, float]:
         """Privileged scalars for the teleoperator and for logging."""
         return {}
+
+    def phase(self) -> str:
+        """Where the episode is, in the order of PHASES: "critical" once the critical-phase
+        detector has fired, "transport" while a part is held, "grasp" while an open hand is
+        within 5 cm of a part, else "approach". Evaluation reports where episodes end."""
+        if self.critical_latched:
+            return "critical"
+        if any(self.is_grasped(g.body) for g in self.graspables):
+            return "transport"
+        if any(self._grasp_distance(g) < 0.05 for g in self.graspables):
+            return "grasp"
+        return "approach"
 
     # --- construction -------------------------------------------------------------------
     def __init__(self, setting: str = "critical", config: EnvConfig | None = None, render_mode: str | None = None,
@@ -537,6 +550,7 @@ class BimanualEnv(gym.Env):
             "success": self.is_success() if success is None else success,
             "failure": self.is_failure() if failure is None else failure,
             "failure_reason": self.failure_reason(),
+            "phase": self.phase(),
             "part_force": self.part_force_peak,
             "critical_phase": self.critical_latched,
             "setting": self.setting,

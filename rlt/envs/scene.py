@@ -1,10 +1,19 @@
 """The shared bimanual scene: a table, two compliant parallel-jaw hands and three cameras.
 
-Each task adds its own bodies to this scene (`build_scene_xml`). The hands are free bodies
-welded to mocap targets: the weld is a stiff spring, so a hand pushing on a rigid fixture
-yields instead of tunnelling, and the contact force grows with how far the target leads
-the hand (see `BimanualEnv._apply_action`). That is what makes a hesitant push weak and a
-decisive push strong, as on a real compliant robot.
+Each task adds its own bodies to this scene (`build_scene_xml`). Each hand is a free body
+(gravity-compensated, 0.6 kg) driven like an arm under Cartesian impedance control: every
+physics substep `BimanualEnv._impedance` applies a spring-damper wrench toward a world-frame
+target that the action's delta moves. Measured (MuJoCo 4.0.1, 2026-12-18):
+- stiffness 6 N/mm and 20 N m/rad, critically damped; in free space at |a| = 1 the hand moves
+  at 0.2 m/s with 0.4 mm of lag (velocity feed-forward), and settles to < 1e-8 m at rest;
+- the target leads the measured pose by at most 5 mm / 0.1 rad, so a blocked push saturates
+  at ~30 N however long or hard it is commanded (31.2 N measured axially on the screw), and
+  the wrench is norm-capped at 40 N / 2 N m (impacts at speed peak above the static push:
+  a full-speed plunge onto the Ethernet rim read 33-37 N low-passed);
+- the jaws travel their stroke in 0.3 s; a part is released ~0.2 s after the jaws start
+  opening, not on the first "open" step.
+Hands never collide themselves (contype 0): a grasp is a weld formed when closing jaws reach
+a part, so contact forces act on the held parts, where damage limits read them.
 """
 
 from __future__ import annotations

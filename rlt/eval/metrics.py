@@ -36,3 +36,21 @@ def summarize(df: pd.DataFrame, by=("task", "method", "setting")) -> pd.DataFram
             "mean_success_seconds": float(g.loc[succ, "seconds"].mean()) if succ.any() else float("nan"),
         })
     return pd.DataFrame(rows)
+
+
+def episode_ends(df: pd.DataFrame, by=("setting",)) -> dict:
+    """Where and how episodes end, per group: counts of each outcome ("success", "timeout" or a
+    failure's name), of the furthest phase reached (approach, grasp, transport, critical), and
+    the share of episodes in which the critical-phase detector handed over."""
+    missing = [c for c in (*by, "outcome", "furthest_phase", "handed_over") if c not in df.columns]
+    if missing:
+        raise ValueError(f"episode table is missing columns {missing} (rows from rlt.eval.rollout)")
+    out = {}
+    for key, g in df.groupby(list(by), sort=True):
+        key = key if isinstance(key, tuple) else (key,)
+        out["/".join(map(str, key))] = {
+            "outcomes": {k: int(v) for k, v in g["outcome"].value_counts().sort_index().items()},
+            "furthest_phase": {k: int(v) for k, v in g["furthest_phase"].value_counts().sort_index().items()},
+            "handover_rate": float(g["handed_over"].astype(bool).mean()),
+        }
+    return out

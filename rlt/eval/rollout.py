@@ -11,7 +11,7 @@ from typing import Callable, Protocol
 
 import numpy as np
 
-from rlt.envs.base import BimanualEnv
+from rlt.envs.base import PHASES, BimanualEnv
 
 EVAL_SEED_OFFSET = 1_000_000  # evaluation seeds never overlap demo/training seeds
 
@@ -33,16 +33,23 @@ def run_episode(env: BimanualEnv, policy: Policy, seed: int, setting: str | None
     policy.reset(seed=seed)  # the policy's own noise is seeded per episode: reproducible in any order
     t0 = time.perf_counter()
     steps = critical_steps = 0
+    furthest = PHASES.index(info["phase"])
     terminated = truncated = False
     while not (terminated or truncated):
         obs, _, terminated, truncated, info = env.step(policy.act(obs))
         steps += 1
         critical_steps += bool(info["critical_phase"])
+        furthest = max(furthest, PHASES.index(info["phase"]))
     return {
         "seed": seed,
         "setting": env.setting,
         "success": bool(info["success"]),
         "failure": bool(info["failure"]),
+        # How it ended: "success", "timeout" or the failure's name (dropped, bent_pins, ...), and
+        # the furthest phase reached (approach, grasp, transport, critical): where episodes end.
+        "outcome": "success" if info["success"] else (info["failure_reason"] or "timeout"),
+        "furthest_phase": PHASES[furthest],
+        "handed_over": bool(info["critical_phase"]),
         "steps": steps,
         "seconds": steps * env.dt,
         "critical_seconds": critical_steps * env.dt,

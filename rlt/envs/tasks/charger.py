@@ -4,14 +4,17 @@ Difficulty (paper Sec. V-A): centimetre-level transport, then millimetre alignme
 poor observability. The socket face sits at the bottom of a 10 mm recess in the strip, so
 from the base camera (which sees the strip at a grazing ~33 deg) the front rim hides part
 of the slots; in the wrist camera the plug body hides its own prongs and, once close, the
-slots under them. Both flat prongs must enter their slots (0.4 mm clearance per side across
-the blade, 0.6 mm along it, 0.8 mm filleted entries): a lateral error over ~1 mm (across
-the blades) or ~1.5 mm (along them) puts the prongs on the face, and since the prongs are
-12.7 mm apart, so does a yaw error over ~0.2 rad, which is about what the compliant hand
-(base.py: deltas apply to the measured pose, so contact torques re-orient it) corrects by
-itself. Misaligned prongs land on the face and stop, which is what makes an operator (and a
-policy) probe: back off, readjust, try again. Each slot has a spring contact (a capsule on a
-slide, like the grip contacts of a real outlet) that squeezes the seated blades.
+slots under them. Both flat prongs must enter their slots: 0.15 mm clearance per side across
+the blade, 0.25 mm along it, 0.5 mm rounded entries, so the entry captures ~0.65 mm across
+and ~0.75 mm along the blades; since the prongs are 12.7 mm apart, a yaw error of a few
+degrees also puts a prong on the face. At the critical reset the right wrist camera sees the
+socket from ~11 cm: 2.4-3.0 mm per pixel at 64 x 64, so the fit is well under a pixel.
+Misaligned prongs land on the face and stop, which is what makes an operator (and a policy)
+probe: back off, readjust, try again. Each slot has a spring contact (a capsule on a slide,
+like the grip contacts of a real outlet) that squeezes the seated blades; success needs both
+blades past them *and* a pull-out check (3 N, in a copy of the state with the grasp released)
+that their grip holds. Damage: a low-passed contact force on the plug over 60 N, or over 25 N
+while the blades press on the face outside the slots, bends the prongs ("bent_prongs").
 """
 
 from __future__ import annotations

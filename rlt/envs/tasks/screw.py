@@ -13,9 +13,13 @@ Difficulty (paper Sec. V-A):
   moves it by 0.5 mm;
 - tilt: the screw axis is randomly tilted, and the bit only engages when the driver axis is
   within 4 deg of it (and cams out beyond 7 deg while turning);
-- keeping the bit engaged while turning: the screw only follows the driver's rotation about
-  the screw axis while the tip presses on the recess floor. Turning without pressing, or
-  tilting or lifting the bit while turning, cams out; three cam-outs strip the head (failure).
+- keeping the bit engaged while turning: the bit only engages with >= 5 N of axial push
+  (ENGAGE_FORCE) and the screw only follows the driver's rotation while it is pressed.
+  Turning without pressing, or tilting or lifting the bit while turning, cams out; three
+  cam-outs strip the head, and so does pushing over 25 N while turning (OVERLOAD_FORCE: the
+  hand's drive can push ~30 N): both end the episode as "stripped".
+- seeing it: the left wrist camera watches the head from ~10 cm, ~2.4 mm per pixel at 64 x 64,
+  against a 0.2 mm radial clearance and a 0.3 mm rounded rim.
 
 Mechanics. The screw is a slide and a hinge on its axis, coupled by an equality `<joint
 polycoef>` at the thread pitch (0.5 mm per turn, DESIGN.md). The coupling is written as

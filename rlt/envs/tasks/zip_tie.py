@@ -7,8 +7,8 @@ tail be pushed through it by `THREAD_LEN`, where the pawl (a weld, activated in 
 locks it.
 
 Difficulty (paper Sec. V-A): both arms matter: the head must be presented with its slot
-upright and still while the tail tip is aligned over it. The clearance is 0.5 mm per side
-(0.8 mm at the tapered tip, plus a 1 mm entry fillet), and the tip is not rigidly attached to
+upright and still while the tail tip is aligned over it. The clearance is 0.25 mm per side
+(0.55 mm at the tapered tip, plus a 0.5 mm entry fillet), and the tip is not rigidly attached to
 the hand: it hangs ~8 cm below the fingers on a sprung chain, lags and swings when the hand
 moves, and its rest offset depends on how the grip sits in the hand. So the tip has to be
 located from the wrist cameras and the hand must settle before the descent. A tip that
@@ -41,11 +41,11 @@ BEND_DAMP, BEND_ARMATURE = 3e-4, 1e-6
 BEND_RANGE = 1.2  # rad; the joint limit is also where a kinked tail counts as ruined
 
 # --- head: a block with a square through-slot, on a strap tab the left hand holds --------
-CLEARANCE = 0.0005
+CLEARANCE = 0.00025
 SLOT_H = TAIL_R + CLEARANCE  # slot half aperture (square)
 SLOT_DEPTH = 0.006
 SLOT_WALL = 0.0025
-FILLET = 0.001
+FILLET = 0.0005
 TAB_LEN = 0.040
 TAB_HALF = (TAB_LEN / 2, 0.0024, 0.0006)
 HEAD_GRASP = np.array([-(SLOT_H + SLOT_WALL) - 0.026, 0.0, -SLOT_DEPTH / 2])  # on the tab, 3 cm from the slot
@@ -168,13 +168,14 @@ class ZipTieEnv(BimanualEnv):
         self.data.eq_active[self._pawl_eq] = 0
         self.present_pos = PRESENT_POS + np.array([*rng.uniform(-0.015, 0.015, 2), rng.uniform(-0.01, 0.01)])
         if setting == "critical":
-            # Just before threading: head held near the presentation point, slot a few degrees off
-            # upright; the tail hangs from the right hand, its tip 1-1.8 cm above and a few mm off.
+            # Where the critical phase starts: head held near the presentation point, slot a few
+            # degrees off upright; the tail hangs from the right hand, its tip 2-4 cm above the slot
+            # and up to 1.5 cm off.
             head_q = euler_to_quat(*rng.uniform(-0.12, 0.12, 2), rng.uniform(-0.3, 0.3))
             head_pos = self.present_pos + np.array([*rng.uniform(-0.004, 0.004, 2), 0.0])
             self._hold("left", "head", head_pos, head_q, HEAD_IN_HAND, rng)
             tail_q = euler_to_quat(*rng.uniform(-0.08, 0.08, 2), rng.uniform(-0.2, 0.2))
-            tip_goal = head_pos + np.array([*rng.uniform(-0.005, 0.005, 2), rng.uniform(0.01, 0.018)])
+            tip_goal = head_pos + np.array([*rng.uniform(-0.015, 0.015, 2), rng.uniform(0.02, 0.04)])
             tail_pos = tip_goal - quat_rotate(tail_q, [0, 0, -GRIP_HALF[2] - N_LINKS * LINK_LEN])
             self._hold("right", "tail", tail_pos, tail_q, TAIL_IN_HAND, rng)
             # A slightly bent tail (a real strap keeps some curl): the tip rests off the grip axis.
@@ -273,7 +274,7 @@ class ZipTieEnv(BimanualEnv):
 
     def in_critical_phase(self) -> bool:
         tip = self.tip_in_slot_frame()
-        return bool(self.is_grasped("head") and self.is_grasped("tail") and np.linalg.norm(tip) < 0.02)
+        return bool(self.is_grasped("head") and self.is_grasped("tail") and np.linalg.norm(tip) < 0.045)
 
     def task_failure(self) -> str | None:
         for b in ("head", "tail"):
