@@ -23,7 +23,7 @@ yaml.safe_dump(merged(load_profile(os.environ["PROFILE"]), p), open("params.yaml
 PY
 fi
 python -c "import rlt, sys; sys.exit(0 if rlt.__file__.startswith('$DST') else 'rlt imports from ' + rlt.__file__)"
-# The CPU decides the float32 rounding, hence the bits (README, Reproducibility): say which one.
+# The CPU decides the float32 rounding, hence the bits (docs/reproducibility.md): say which one.
 echo "host: $(lscpu | sed -n 's/^Model name: *//p' | head -1), $(nproc) cores; torch kernels: $(python -c 'import torch; print(torch.backends.cpu.get_cpu_capability())')"
 start=$(date +%s)
 python -m rlt.repro -j "$JOBS"

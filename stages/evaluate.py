@@ -31,7 +31,8 @@ DEFAULT_RUNS = ("data/runs/rlt", "data/runs/baselines", "data/runs/ablations")
               help="eval_base's output: <task>/episodes.parquet")
 @click.option("--runs-dir", "runs_dirs", multiple=True, default=DEFAULT_RUNS, show_default=True,
               type=click.Path(file_okay=False), help="roots of <method...>/<task>/<seed>/eval.parquet (missing ones are skipped)")
-@click.option("--out-dir", default="reports/metrics", show_default=True, type=click.Path(file_okay=False))
+@click.option("--out-dir", default="reports/metrics", show_default=True, type=click.Path(file_okay=False),
+              help="Writes the evaluation episodes, per-seed table, summary and curves here.")
 def main(base_dir: str, runs_dirs: tuple[str, ...], out_dir: str) -> None:
     """Collect and aggregate the evaluation episodes of the base VLA and every finished online run."""
     try:

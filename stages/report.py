@@ -21,7 +21,8 @@ from rlt.report.build import build_report
               help="demos whose meta/episodes.jsonl give the teleop durations of the speed figure")
 @click.option("--demos-report-dir", default="reports/demos", show_default=True, type=click.Path(file_okay=False),
               help="generate_demos reports (teleop medians, used when the demos are not there)")
-@click.option("--report-dir", default="reports", show_default=True, type=click.Path(file_okay=False))
+@click.option("--report-dir", default="reports", show_default=True, type=click.Path(file_okay=False),
+              help="Writes REPORT_DIR/figures/*.png and REPORT_DIR/README.md.")
 @click.option("--note", default=None, help="a line printed at the top of the README (e.g. which task version)")
 def main(metrics_dir: str, demos_dir: str, demos_report_dir: str, report_dir: str, note: str | None) -> None:
     """Render the figures and reports/README.md."""

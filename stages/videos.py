@@ -28,14 +28,18 @@ from rlt.rl_token.checkpoint import load_vla_and_rl_token
 
 
 @click.command()
-@click.option("--task", required=True, type=click.Choice(sorted(TASKS)))
+@click.option("--task", required=True, type=click.Choice(sorted(TASKS)), help="Task to film.")
 @click.option("--seed", default=0, show_default=True, type=int, help="RLT run seed whose actor is filmed")
 @click.option("--episode", default=0, show_default=True, type=int, help="index of the evaluation seed")
 @click.option("--size", default=SIZE, show_default=True, type=click.IntRange(16, 1024), help="px per camera")
-@click.option("--params", "params_path", default="params.yaml", show_default=True, type=click.Path(dir_okay=False))
-@click.option("--vla-dir", default="data/vla", show_default=True, type=click.Path(file_okay=False))
-@click.option("--runs-dir", default="data/runs/rlt", show_default=True, type=click.Path(file_okay=False))
-@click.option("--out-dir", default="reports/videos", show_default=True, type=click.Path(file_okay=False))
+@click.option("--params", "params_path", default="params.yaml", show_default=True, type=click.Path(dir_okay=False),
+              help="Params file; reads its eval_base and train_online sections.")
+@click.option("--vla-dir", default="data/vla", show_default=True, type=click.Path(file_okay=False),
+              help="Reads VLA_DIR/<task>.pt and its RL token.")
+@click.option("--runs-dir", default="data/runs/rlt", show_default=True, type=click.Path(file_okay=False),
+              help="Reads RUNS_DIR/<task>/<seed>/checkpoint.pt (the RLT policy).")
+@click.option("--out-dir", default="reports/videos", show_default=True, type=click.Path(file_okay=False),
+              help="Writes OUT_DIR/<task>_{base,rlt}.gif.")
 def main(task: str, seed: int, episode: int, size: int, params_path: str, vla_dir: str, runs_dir: str,
          out_dir: str) -> None:
     """Film the base VLA and the RLT actor on one critical-phase evaluation episode of TASK."""
