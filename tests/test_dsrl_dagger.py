@@ -4,21 +4,30 @@ with real MuJoCo (Ethernet, 1.5 s time limit).
 As in tests/test_online.py the tiny VLA is untrained and its action normalization (grippers
 closed, tiny std) makes it hold the plug and hover, so episodes time out and the operator's
 no-progress rule fires: interventions, their recording (DAgger) and their exclusion from the
-noise-space replay (DSRL) are all exercised.
+noise-space replay (DSRL) are all exercised. Issue 19's protocol: the final round on
+evaluation_seeds with RLT's count, DAgger's VLA at RLT's re-planning cadence, DSRL's state
+statistics from its warmup data, frozen and saved with its agent.
 """
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 import torch
 
+from rlt.baselines.common import data_states
 from rlt.baselines.dagger import DAggerConfig, DAggerRollout, MixtureDataset, train_dagger
 from rlt.baselines.dsrl import DSRLConfig, DSRLRollout, NoiseSteeredVLA, train_dsrl
+from rlt.baselines.runner import BaselinesConfig
+from rlt.config import load_section
 from rlt.data.demos import DatasetWriter, EpisodeData
 from rlt.envs.registry import make_env
-from rlt.rl.online import with_images
+from rlt.eval.vla_eval import EvalBaseConfig
+from rlt.rl.agent import RLTAgent
+from rlt.rl.online import WARMUP_SEED_BASE, TrainOnlineConfig, evaluation_seeds, with_images
 from rlt.utils import config_from_dict, state_dict_hash
 from rlt.vla.dataset import ChunkDataset
 from rlt.vla.model import CAMERAS
@@ -26,10 +35,12 @@ from rlt.vla.policy import obs_to_batch
 from test_online import save_tiny_pair
 
 torch.set_num_threads(1)
+PARAMS = Path(__file__).resolve().parents[1] / "params.yaml"
 HITL = {"interventions": {"patience_chunks": 2, "takeover_chunks": 2}, "env": {"critical_time_limit": 1.5}}
 TINY_DSRL = {**HITL, "episodes_critical": 2, "warmup_steps": 60, "initial_updates": 20, "utd_ratio": 1,
-             "batch_size": 16, "hidden_dims": [32, 32], "eval_every": 1, "eval_episodes": 1}
-TINY_DAGGER = {**HITL, "episodes_critical": 2, "finetune_steps": 2, "finetune_batch_size": 4, "eval_episodes": 1}
+             "batch_size": 16, "hidden_dims": [32, 32], "eval_every": 1, "eval_episodes": 1, "final_eval_episodes": 2}
+TINY_DAGGER = {**HITL, "episodes_critical": 2, "finetune_steps": 2, "finetune_batch_size": 4, "eval_episodes": 1,
+               "final_eval_episodes": 2}
 WALL = ["wall_seconds", "cum_wall_seconds"]
 
 
@@ -128,11 +139,35 @@ def test_dsrl_runs_real_updates_and_writes_rows(dsrl_result):
     assert s["transitions"] == s["decisions"]["warmup"] + s["decisions"]["train"]
     ev = pd.DataFrame(res["eval_rows"])
     assert set(ev.columns) == ROW_KEYS | {"train_episode"}
-    assert list(ev["train_episode"]) == [1, 2] and (ev["interventions"] == 0).all()
-    assert ev["env_seed"].tolist() == [1_000_000, 1_000_000]
+    assert list(ev["train_episode"]) == [1, 2, 2] and (ev["interventions"] == 0).all()
+    # intermediate round: the first eval_episodes (1) seeds; final round: final_eval_episodes (2), both
+    # eval_base's seeds (RLT's final round)
+    assert ev["env_seed"].tolist() == [1_000_000] + evaluation_seeds("critical", 2) == [1_000_000, 1_000_000, 1_000_001]
     assert any("learning starts" in m for m in logs)
     actor = res["agent"]["actor"]
     assert all(torch.isfinite(v).all() for v in actor.values())
+
+
+def test_dsrl_state_statistics_are_the_warmup_datas_and_saved(tiny, dsrl_result):
+    """DSRL fits x's standardizer on its warmup states at learning start (not on a first batch),
+    keeps them through training, and its saved agent restores them."""
+    vla, tok = tiny
+    res, _ = dsrl_result
+    cfg = config_from_dict(DSRLConfig, TINY_DSRL)
+    ro = DSRLRollout(cfg, "ethernet", 0, vla, tok)  # the warmup again: same seeds, same latents
+    ep = steps = 0
+    while steps < cfg.warmup_steps:
+        steps += ro.episode(WARMUP_SEED_BASE + ep, "warmup")["steps"]
+        ep += 1
+    X = data_states(ro.buffer.get(slice(0, len(ro.buffer))))
+    assert cfg.agent_config(ro.steer.state_dim, ro.steer.latent_dim, 0).state_norm == "standardize"
+    agent = RLTAgent(ro.agent_cfg)
+    agent.load_state_dict(res["agent"])
+    mods = agent._standardizers()
+    assert len(mods) == 5 and agent.state_normalization_fitted  # actor, 2 critics, 2 target critics
+    for m in mods:
+        np.testing.assert_allclose(m.mean.numpy(), X.mean(0), rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(m.std.numpy(), np.maximum(X.std(0, ddof=1), 1e-3), rtol=1e-5, atol=1e-6)
 
 
 def test_dsrl_takeover_closes_the_noise_segment(tiny):
@@ -241,8 +276,9 @@ def test_dagger_fine_tunes_on_interventions_and_evaluates(tiny, demo_root):
     assert 0.4 < res["history"][0]["intervention_fraction"] < 0.6
     tr, ev = pd.DataFrame(res["rows"]), pd.DataFrame(res["eval_rows"])
     assert set(tr.columns) == ROW_KEYS and set(ev.columns) == ROW_KEYS | {"train_episode"}
-    assert list(tr["phase"]) == ["train", "train"] and list(ev["train_episode"]) == [2]
-    assert tr["env_seed"].tolist() == [2_000_000, 2_000_001] and ev["env_seed"].tolist() == [1_000_000]
+    assert list(tr["phase"]) == ["train", "train"] and list(ev["train_episode"]) == [2, 2]
+    assert tr["env_seed"].tolist() == [2_000_000, 2_000_001]
+    assert ev["env_seed"].tolist() == evaluation_seeds("critical", 2)  # the final round: eval_base's seeds
     # same seed -> same rows and the same fine-tuned weights
     again = dagger_run(tiny, demo_root)
     pd.testing.assert_frame_equal(rows(res), rows(again))
@@ -253,7 +289,9 @@ def test_dagger_fine_tunes_on_interventions_and_evaluates(tiny, demo_root):
 def test_dagger_rounds_retrain_on_aggregate(tiny, demo_root):
     res = dagger_run(tiny, demo_root, rounds=2)
     assert [h["round"] for h in res["history"]] == [0, 1]
-    assert list(pd.DataFrame(res["eval_rows"])["train_episode"]) == [1, 2]
+    ev = pd.DataFrame(res["eval_rows"])
+    assert list(ev["train_episode"]) == [1, 2, 2]  # eval_episodes after round 0, final_eval_episodes after 1
+    assert ev["env_seed"].tolist() == evaluation_seeds("critical", 1) + evaluation_seeds("critical", 2)
 
 
 @pytest.mark.parametrize("key,value", [("intervention_weight", 1.0), ("rounds", 0), ("rule_every", 0),
@@ -263,3 +301,29 @@ def test_dagger_config_errors_name_the_field(key, value):
         config_from_dict(DAggerConfig, {key: value})
     with pytest.raises(ValueError, match="round"):
         config_from_dict(DAggerConfig, {"roundz": 2})
+
+
+# --- issue 19's protocol -----------------------------------------------------------------------------
+
+
+def test_params_give_dsrl_and_dagger_rlts_final_round_and_cadence():
+    """The baselines section of params.yaml: a final round of eval_base's 50 critical-phase episodes
+    (RLT's final round), DAgger's VLA and DSRL's decisions at eval_base's / train_online's cadence."""
+    cfg = load_section(PARAMS, "baselines", BaselinesConfig)
+    base, online = load_section(PARAMS, "eval_base", EvalBaseConfig), load_section(PARAMS, "train_online",
+                                                                                  TrainOnlineConfig)
+    for m in ("dsrl", "dagger"):
+        assert cfg.config(m).final_eval_episodes == online.final_eval_episodes == base.episodes_critical == 50
+        assert cfg.config(m).execute_steps == base.execute_steps == online.execute_steps == 10
+
+
+def test_dagger_replans_at_the_configs_cadence(tiny):
+    vla, _ = tiny
+    cfg = config_from_dict(DAggerConfig, TINY_DAGGER)
+    assert cfg.execute_steps == TrainOnlineConfig.execute_steps == 10
+    ro = DAggerRollout(cfg, "ethernet", vla)
+    assert ro.policy.execute_steps == cfg.execute_steps
+    row, _ = ro.episode(7, "eval")
+    assert ro.policy.num_replans == -(-row["steps"] // 10) > 1  # one VLA chunk per 10 steps (was per 20)
+    ro.set_policy(vla)  # a fine-tuned policy gets the same cadence
+    assert ro.policy.execute_steps == cfg.execute_steps

@@ -1,25 +1,32 @@
 """The single-step baselines (rlt/baselines/{sac,step_replay,hil_serl,pld}.py): the SAC agent on
 toys, the Cal-QL term, RLPD's 50/50 sampler, and tiny real HIL-SERL / PLD runs in MuJoCo
-(Ethernet, 10-step episodes, a randomly initialized ResNet-10, an untrained tiny VLA)."""
+(Ethernet, 10-step episodes, a randomly initialized ResNet-10, an untrained tiny VLA), and issue
+19's protocol for both: the final round on evaluation_seeds with RLT's count, the base VLA at RLT's
+re-planning cadence, x standardized with statistics of the demos / base rollouts, checkpointed."""
 
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 import torch
 
-from rlt.baselines.hil_serl import ActionMap, HILSERLConfig, train_hil_serl
+from rlt.baselines.common import data_states
+from rlt.baselines.hil_serl import (ActionMap, HILSERLConfig, ImageProprioState, demo_buffer, load_demo_episodes,
+                                    train_hil_serl)
 from rlt.baselines.pld import PLDConfig, collect_pld_rollouts, make_pld_rollout, train_pld
+from rlt.baselines.runner import BaselinesConfig
 from rlt.baselines.sac import SACAgent, SACConfig
 from rlt.baselines.step_replay import StepReplayBuffer, sample_mixed
-from rlt.config import ConfigError
+from rlt.config import ConfigError, load_section
 from rlt.data.demos import DatasetWriter, EpisodeData
 from rlt.envs.base import CAMERAS
 from rlt.envs.registry import make_env
-from rlt.rl.online import with_images
+from rlt.eval.vla_eval import EvalBaseConfig
+from rlt.rl.online import TrainOnlineConfig, evaluation_seeds, with_images
 from rlt.rl_token.model import RLToken, RLTokenConfig
 from rlt.utils import config_from_dict
 from rlt.vision.resnet10 import ResNet10, ResNet10Config
@@ -27,6 +34,7 @@ from rlt.vla.model import make_vla
 from rlt.vla.policy import VLAPolicy
 
 torch.set_num_threads(1)
+PARAMS = Path(__file__).resolve().parents[1] / "params.yaml"
 WALL = ["wall_seconds", "cum_wall_seconds"]
 TINY_SAC = {"hidden_dims": [16, 16], "batch_size": 16}
 TINY_ENV = {"critical_time_limit": 0.2}  # 10 control steps
@@ -46,7 +54,7 @@ def frame(res, key="rows"):
 def test_sac_learns_a_1d_contextual_bandit():
     """r = 1 - 4 (a - 0.6 s)^2, one step per episode: the actor's mean must track 0.6 s."""
     cfg = SACConfig(state_dim=1, action_dim=1, hidden_dims=(32, 32), batch_size=64, actor_lr=3e-3, critic_lr=3e-3,
-                    input_layer_norm=False, seed=0)
+                    state_norm="none", seed=0)
     agent, buf, rng = SACAgent(cfg), StepReplayBuffer(1000, 1, 1, cfg.gamma), np.random.default_rng(0)
     for _ in range(400):
         s = rng.uniform(-1, 1, 1).astype(np.float32)
@@ -126,6 +134,36 @@ def test_sac_td_target_stays_in_the_sparse_return_range():
         SACConfig(target_min=1.0, target_max=1.0)
 
 
+def test_sac_standardization_keeps_the_state_scale_and_is_frozen_and_saved():
+    """Issue 19, point 5: a per-sample LayerNorm maps x and 2x to the same input; per-feature
+    standardization with fixed statistics keeps them apart, in the actor and every critic."""
+    S, A, buf = _offline_data(64)
+    x = torch.tensor([[1.0, 2.0, 0.5, -1.0], [2.0, 4.0, 1.0, -2.0]])
+    old = SACAgent(SACConfig(state_dim=4, action_dim=2, hidden_dims=(8, 8), state_norm="layer_norm"))
+    torch.testing.assert_close(old.actor.norm(x)[0], old.actor.norm(x)[1])  # the scale is gone
+    cfg = SACConfig(state_dim=4, action_dim=2, hidden_dims=(8, 8), batch_size=8)
+    assert cfg.state_norm == "standardize"
+    agent = SACAgent(cfg)
+    agent.fit_state_normalization(S)
+    mods = agent._standardizers()
+    assert len(mods) == 3 and agent.state_normalization_fitted  # actor, critic, target critic
+    for m in mods:
+        torch.testing.assert_close(m.mean, torch.from_numpy(S.mean(0)))
+        torch.testing.assert_close(m.std, torch.from_numpy(S.std(0, ddof=1)))
+    assert not torch.allclose(agent.actor.norm(x)[0], agent.actor.norm(x)[1])
+    for _ in range(3):
+        agent.update(buf.sample(8, np.random.default_rng(0)))
+    torch.testing.assert_close(agent.actor.norm.mean, torch.from_numpy(S.mean(0)))  # frozen by updates
+    with pytest.raises(RuntimeError, match="already fitted"):
+        agent.fit_state_normalization(S)
+    restored = SACAgent(cfg)
+    restored.load_state_dict(agent.state_dict())
+    assert restored.state_normalization_fitted
+    torch.testing.assert_close(restored.critic.norm.std, agent.critic.norm.std)
+    with pytest.raises(ValueError, match="state_norm"):
+        SACConfig(state_norm="batch_norm")
+
+
 def test_configs_validate_fields_and_keys():
     with pytest.raises(ValueError, match="num_min_critics"):
         SACConfig(num_critics=2, num_min_critics=3)
@@ -199,7 +237,7 @@ def demo_root(tmp_path_factory):
 
 def tiny_hil_serl(**kw) -> HILSERLConfig:
     d = {"sac": TINY_SAC, "demo_episodes": 2, "episodes_critical": 2, "initial_updates": 5, "utd_ratio": 1.0,
-         "eval_every": 1, "eval_episodes": 1, "image_size": 32, "env": TINY_ENV, "decision_every": 2,
+         "eval_every": 1, "eval_episodes": 1, "final_eval_episodes": 2, "image_size": 32, "env": TINY_ENV, "decision_every": 2,
          "interventions": TINY_INTERVENTIONS, **kw}
     return config_from_dict(HILSERLConfig, d)
 
@@ -226,7 +264,10 @@ def test_hil_serl_tiny_run_is_real_and_deterministic(demo_root):
             for _ in range(2)]
     res = runs[0]
     rows, ev, sm = frame(res), frame(res, "eval_rows"), res["summary"]
-    assert list(rows["phase"]) == ["train", "train"] and list(ev["train_episode"]) == [1, 2]
+    assert list(rows["phase"]) == ["train", "train"] and list(ev["train_episode"]) == [1, 2, 2]
+    # intermediate round: the first eval_episodes (1) seeds; final round: final_eval_episodes (2), both
+    # eval_base's seeds
+    assert ev["env_seed"].tolist() == evaluation_seeds("critical", 1) + evaluation_seeds("critical", 2)
     assert (rows["steps"] == 10).all() and rows["setting"].eq("critical").all()
     assert rows["interventions"].sum() >= 1 and sm["intervention_steps"] == rows["intervention_steps"].sum() > 0
     assert sm["transitions"] == 20 and sm["demo_transitions"] == 14
@@ -240,6 +281,20 @@ def test_hil_serl_tiny_run_is_real_and_deterministic(demo_root):
     pd.testing.assert_frame_equal(rows, frame(runs[1]))  # same seed -> same rows
     pd.testing.assert_frame_equal(ev, frame(runs[1], "eval_rows"))
     assert any("demo transitions" in m for m in logs)
+    # x's statistics are the demo states' (not the interventions' that joined the demo buffer later)
+    episodes = load_demo_episodes(demo_root, 2)
+    p = np.concatenate([e["proprio"] for e in episodes])
+    state = ImageProprioState(resnet, p.mean(0), p.std(0))
+    demos = demo_buffer(episodes, state, ActionMap.from_demos("hold", episodes), 100, 0.99)
+    X = data_states(demos.get(slice(0, len(demos))))
+    assert len(X) == 14 + 12  # every demo state, and every next state but the terminal ones'
+    cfg = tiny_hil_serl()
+    agent = SACAgent(dataclasses.replace(cfg.sac, state_dim=state.state_dim, action_dim=12, seed=0))
+    agent.load_state_dict(res["agent"])  # ... restored from the run's saved agent
+    assert agent.state_normalization_fitted
+    for m in agent._standardizers():
+        np.testing.assert_allclose(m.mean.numpy(), X.mean(0), rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(m.std.numpy(), np.maximum(X.std(0, ddof=1), 1e-3), rtol=1e-5, atol=1e-6)
 
 
 # --- PLD -------------------------------------------------------------------------------------
@@ -260,7 +315,7 @@ def tiny_vla():
 
 def tiny_pld(**kw) -> PLDConfig:
     d = {"sac": TINY_SAC, "pretrain_episodes": 1, "pretrain_updates": 4, "episodes_critical": 2, "utd_ratio": 1.0,
-         "eval_every": 2, "eval_episodes": 1, "env": TINY_ENV, "decision_every": 2, "interventions": TINY_INTERVENTIONS, **kw}
+         "eval_every": 2, "eval_episodes": 1, "final_eval_episodes": 2, "env": TINY_ENV, "decision_every": 2, "interventions": TINY_INTERVENTIONS, **kw}
     return config_from_dict(PLDConfig, d)
 
 
@@ -270,7 +325,8 @@ def test_pld_tiny_run_is_real_and_deterministic(tiny_vla):
     runs = [train_pld(cfg, "ethernet", 0, vla, tok, log=lambda m: None) for _ in range(2)]
     res = runs[0]
     rows, ev, sm = frame(res), frame(res, "eval_rows"), res["summary"]
-    assert list(rows["phase"]) == ["pretrain", "train", "train"] and list(ev["train_episode"]) == [2]
+    assert list(rows["phase"]) == ["pretrain", "train", "train"] and list(ev["train_episode"]) == [2, 2]
+    assert ev["env_seed"].tolist() == evaluation_seeds("critical", 2)  # the final round: eval_base's seeds
     assert (rows["steps"] == 10).all()
     assert sm["offline_transitions"] == 10 and sm["transitions"] == 20 and sm["pretrain_updates"] == 4
     assert sm["critic_updates"] == 4 + 20 and sm["state_dim"] == 8 + 28
@@ -281,13 +337,23 @@ def test_pld_tiny_run_is_real_and_deterministic(tiny_vla):
     # rollouts collected separately (a stage) give the same run; from another state kind they are refused
     ro = collect_pld_rollouts(cfg, "ethernet", 0, vla, tok, log=lambda m: None)
     pd.testing.assert_frame_equal(rows, frame(train_pld(cfg, "ethernet", 0, vla, tok, log=lambda m: None, rollouts=ro)))
+    # x's statistics are those of the base rollouts (the Cal-QL data), restored from the saved agent
+    offline = StepReplayBuffer(10, sm["state_dim"], 14, 0.99, with_base_action=True)
+    offline.load_state_dict(ro["buffer"])
+    X = data_states(offline.get(slice(0, len(offline))))
+    agent = SACAgent(cfg.sac_config(sm["state_dim"], 0))
+    agent.load_state_dict(res["agent"])
+    for m in agent._standardizers():
+        np.testing.assert_allclose(m.mean.numpy(), X.mean(0), rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(m.std.numpy(), np.maximum(X.std(0, ddof=1), 1e-3), rtol=1e-5, atol=1e-6)
     with pytest.raises(ValueError, match="recollect"):
         train_pld(tiny_pld(state="proprio"), "ethernet", 0, vla, tok, log=lambda m: None, rollouts=ro)
 
 
 def _base_vla_actions(vla, seed: int) -> list[np.ndarray]:
+    """The base VLA as eval_base runs it (re-planning every train_online.execute_steps = 10)."""
     env = make_env("ethernet", "critical", image_size=vla.config.image_size, render=False, **TINY_ENV)
-    policy = VLAPolicy(vla, execute_steps=20, instruction=env.instruction)
+    policy = VLAPolicy(vla, execute_steps=TrainOnlineConfig.execute_steps, instruction=env.instruction)
     obs, _ = env.reset(seed=seed)
     policy.reset(seed=seed)
     actions, done = [], False
@@ -321,3 +387,28 @@ def test_pld_residual_scale_zero_reproduces_the_base_vla(tiny_vla, state):
 
 def ro_buffer(ro):
     return StepReplayBuffer(100, ro.state.state_dim, 14, 0.99, with_base_action=True)
+
+
+# --- issue 19's protocol -----------------------------------------------------------------------------
+
+
+def test_params_give_hil_serl_and_pld_rlts_final_round_and_cadence():
+    """The baselines section of params.yaml: a final round of eval_base's 50 critical-phase episodes
+    (RLT's final round), and PLD's base VLA re-planning at eval_base's / train_online's cadence."""
+    cfg = load_section(PARAMS, "baselines", BaselinesConfig)
+    base, online = load_section(PARAMS, "eval_base", EvalBaseConfig), load_section(PARAMS, "train_online",
+                                                                                  TrainOnlineConfig)
+    for m in ("hil_serl", "pld"):
+        assert cfg.config(m).final_eval_episodes == online.final_eval_episodes == base.episodes_critical == 50
+        assert cfg.config(m).sac.state_norm == "standardize"
+    assert cfg.config("pld").execute_steps == base.execute_steps == online.execute_steps == 10
+
+
+def test_pld_base_replans_at_the_configs_cadence(tiny_vla):
+    vla, tok = tiny_vla
+    cfg = tiny_pld(env={"critical_time_limit": 0.4}, interventions={"enabled": False})  # 20 control steps
+    assert cfg.execute_steps == TrainOnlineConfig.execute_steps == 10
+    ro = make_pld_rollout(cfg, "ethernet", 0, vla, tok)
+    assert ro.base.execute_steps == cfg.execute_steps
+    row = ro.episode(7, "eval")
+    assert row["steps"] == 20 and ro.base.num_replans == 2  # at steps 0 and 10 (it was 1, every 20)

@@ -2,7 +2,8 @@
 "baselines": "fine-tune the VLA with a mixture of demonstration data and the same set of
 intervention data collected during the online RL training").
 
-    collect:   the base VLA (VLAPolicy, re-planning every `execute_steps` = 20) runs the same
+    collect:   the base VLA (VLAPolicy, re-planning every `execute_steps` = 10: eval_base's and
+               RLT's cadence, train_online.execute_steps) runs the same
                training episodes as RLT (critical-phase reset, seeds TRAIN_SEED_BASE + 10_000 *
                seed + ep), with RLT's intervention rule and budget checked every `rule_every`
                (= RLT's C = 10) control steps; while the operator drives, its actions are executed
@@ -15,8 +16,10 @@ intervention data collected during the online RL training").
                mixture of all demos and the intervention episodes; `intervention_weight` is the
                fraction of training samples drawn from intervention frames (they are few, so
                they are oversampled, HIL-SERL-style 50/50 by default);
-    evaluate:  the fine-tuned VLA as a policy (same execute_steps) on eval_base's fixed seeds, no
-               interventions.
+    evaluate:  the fine-tuned VLA as a policy (same execute_steps) on eval_base's fixed seeds
+               (rlt.rl.online.evaluation_seeds), no interventions: `eval_episodes` after each
+               round but the last, `final_eval_episodes` (50 = RLT's final round and eval_base's
+               count) after the last.
 
 With `rounds` > 1 the episodes are split over rounds; after each round the *base* VLA is
 fine-tuned again on demos + all intervention data so far (DAgger's aggregate-and-retrain) and
@@ -41,15 +44,14 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from rlt.baselines.common import check_env_teleop
+from rlt.baselines.common import BASE_EXECUTE_STEPS, FINAL_EVAL_EPISODES, check_env_teleop, round_seeds
 from rlt.config import check_ints
 from rlt.config import to_dict
 from rlt.envs.base import CAMERAS, SETTINGS
 from rlt.envs.registry import make_env, make_teleop
 from rlt.envs.teleop import TeleopConfig
-from rlt.eval.rollout import eval_seeds
 from rlt.rl.interventions import InterventionConfig, InterventionRule
-from rlt.rl.online import EVAL_SETTING_BASE, TRAIN_SEED_BASE, episode_row, replans_next, with_images
+from rlt.rl.online import DECISION_STEPS, TRAIN_SEED_BASE, episode_row, replans_next, with_images
 from rlt.utils import set_seed, state_dict_hash
 from rlt.vla.dataset import ChunkDataset
 from rlt.vla.demos import load_training_episodes
@@ -66,8 +68,9 @@ class DAggerConfig:
 
     episodes_critical: int = 20  # training episodes (data collection) from the critical-phase reset
     rounds: int = 1  # collect / fine-tune rounds over those episodes (1 = the paper's single fine-tune)
-    execute_steps: int = 20  # VLA chunk prefix executed open loop before re-planning (eval_base's)
-    rule_every: int = 10  # control steps between intervention-rule checks (RLT's chunk boundary C)
+    execute_steps: int = BASE_EXECUTE_STEPS  # VLA chunk prefix executed open loop before re-planning
+    #   (10: train_online.execute_steps, = eval_base's and RLT's reference cadence; was 20)
+    rule_every: int = DECISION_STEPS  # control steps between intervention-rule checks (RLT's chunk boundary C)
     interventions: InterventionConfig = field(default_factory=InterventionConfig)  # RLT's rule and budget
     intervention_weight: float = 0.5  # fraction of fine-tuning samples from intervention frames
     #   (0 = demos only; with no intervention frames at all the mixture is the demos)
@@ -77,13 +80,14 @@ class DAggerConfig:
     finetune_steps: int = 300  # optimizer steps per round
     finetune_batch_size: int = 32  # samples per step
     finetune_lr: float = 1e-4  # peak lr (finetune_vla's)
-    eval_episodes: int = 10  # fine-tuned-VLA episodes after each round, on eval_base's fixed seeds
+    eval_episodes: int = 10  # fine-tuned-VLA episodes after each round but the last (the first of eval_base's seeds)
+    final_eval_episodes: int = FINAL_EVAL_EPISODES  # episodes after the last round: RLT's / eval_base's 50 seeds
     env: dict[str, Any] = field(default_factory=dict)  # rlt.envs.base.EnvConfig overrides
     teleop: dict[str, Any] = field(default_factory=dict)  # TeleopConfig overrides for the operator
     threads: int = 1  # torch threads
 
     def __post_init__(self):
-        check_ints(self, 0, "episodes_critical", "eval_episodes")
+        check_ints(self, 0, "episodes_critical", "eval_episodes", "final_eval_episodes")
         check_ints(self, 1, "rounds", "execute_steps", "rule_every", "threads")
         if self.rounds > max(1, self.episodes_critical):
             raise ValueError(f"DAggerConfig.rounds must be <= episodes_critical ({self.episodes_critical}), "
@@ -267,13 +271,14 @@ def train_dagger(cfg: DAggerConfig, task: str, seed: int, vla: VLA, demo_root: s
             f"{time.perf_counter() - t:.0f}s")
         ro.set_policy(policy_vla)
         n_done = int(eps[-1]) + 1 if len(eps) else 0
-        for i, es in enumerate(eval_seeds(cfg.eval_episodes, EVAL_SETTING_BASE["critical"])):
+        final = r == len(splits) - 1
+        for i, es in enumerate(round_seeds(final, cfg.eval_episodes, cfg.final_eval_episodes)):
             row, _ = ro.episode(es, "eval")
             eval_rows.append(episode_row(task, METHOD, seed, i, "eval", row) | {"train_episode": n_done} | cum())
         ev = [e for e in eval_rows if e["train_episode"] == n_done]
         if ev:
-            log(f"dagger {task}/{seed} eval after round {r}: success {sum(e['success'] for e in ev)}/{len(ev)}, "
-                f"mean steps {np.mean([e['steps'] for e in ev]):.0f}")
+            log(f"dagger {task}/{seed} eval after round {r}{' (final)' if final else ''}: success "
+                f"{sum(e['success'] for e in ev)}/{len(ev)}, mean steps {np.mean([e['steps'] for e in ev]):.0f}")
     ro.env.close()
     n_frames = int(sum(len(g["actions"]) for g in interventions))
     summary = {"task": task, "seed": seed, "method": METHOD, "episodes": cfg.episodes_critical, "rounds": cfg.rounds,

@@ -25,14 +25,19 @@ Loop, like RLT's (rlt/rl/online.py):
     warmup: `warmup_steps` control steps with random latents w ~ N(0, warmup_noise_std^2 I)
             (clipped to +-noise_scale) fill the replay: Gaussian noise like the unsteered VLA's,
             but repeated over the chunk;
-    learning starts: `initial_updates` updates on the warmup data before the actor first acts;
+    learning starts: the per-feature statistics of x (RLTConfig.state_norm "standardize") are
+            fitted on the warmup states and frozen for the run (saved with the agent), as
+            train_online does for RLT; then `initial_updates` updates on the warmup data before
+            the actor first acts;
     training episodes (critical-phase reset): the same intervention rule as RLT at every
             decision (InterventionRule.at_chunk_boundary); the operator drives `execute_steps`
             control steps per takeover decision and its actions are executed;
             after every decision the learner catches up to `utd_ratio` critic updates per
             stored transition;
-    evaluation every `eval_every` episodes and at the end: deterministic actor (mean latent), no
-            interventions, on eval_base's fixed seeds.
+    evaluation every `eval_every` episodes (`eval_episodes`) and a final round of
+            `final_eval_episodes` (50 = RLT's final round and eval_base's count) at the end:
+            deterministic actor (mean latent), no interventions, on eval_base's fixed seeds
+            (rlt.rl.online.evaluation_seeds).
 
 Interventions and the noise space: the operator's actions have no noise latent (the VLA need
 not be able to generate them at all, and inverting the flow would be a fit, not an observation).
@@ -68,16 +73,15 @@ from typing import Any, Callable
 import numpy as np
 import torch
 
-from rlt.baselines.common import check_env_teleop
+from rlt.baselines.common import FINAL_EVAL_EPISODES, check_env_teleop, data_states, round_seeds
 from rlt.config import check_ints
 from rlt.config import to_dict
 from rlt.envs.registry import make_env, make_teleop
 from rlt.envs.teleop import TeleopConfig
-from rlt.eval.rollout import eval_seeds
 from rlt.rl.agent import RLTAgent
 from rlt.rl.config import RLTConfig
 from rlt.rl.interventions import InterventionConfig, InterventionRule
-from rlt.rl.online import EVAL_SETTING_BASE, TRAIN_SEED_BASE, WARMUP_SEED_BASE, FrozenVLA, episode_row, with_images
+from rlt.rl.online import TRAIN_SEED_BASE, WARMUP_SEED_BASE, FrozenVLA, episode_row, with_images
 from rlt.rl.replay import ChunkReplayBuffer
 from rlt.rl_token.model import RLToken
 from rlt.utils import set_seed
@@ -96,7 +100,8 @@ class DSRLConfig:
     warmup_steps: int = 5000  # control steps of random-latent rollouts before learning (RLT: N_warm = 5000)
     initial_updates: int = 500  # learner updates on the warmup data before the actor first acts
     eval_every: int = 5  # training episodes between evaluation rounds (plus one at the end)
-    eval_episodes: int = 10  # deterministic-actor episodes per round, on eval_base's fixed seeds
+    eval_episodes: int = 10  # deterministic-actor episodes per intermediate round (the first of eval_base's seeds)
+    final_eval_episodes: int = FINAL_EVAL_EPISODES  # episodes of the final round: RLT's / eval_base's 50 seeds
     # --- the noise-space action ---
     execute_steps: int = 10  # control steps of each steered chunk executed before deciding again (RLT's C)
     noise_scale: float = 0.5  # |w_d| <= noise_scale: w = noise_scale * tanh-actor output (DSRL's action
@@ -129,7 +134,8 @@ class DSRLConfig:
 
     def __post_init__(self):
         self.hidden_dims = tuple(int(h) for h in self.hidden_dims)
-        check_ints(self, 0, "episodes_critical", "warmup_steps", "initial_updates", "eval_episodes")
+        check_ints(self, 0, "episodes_critical", "warmup_steps", "initial_updates", "eval_episodes",
+                   "final_eval_episodes")
         check_ints(self, 1, "eval_every", "execute_steps", "latent_steps", "batch_size",
                    "critic_updates_per_actor_update", "utd_ratio", "replay_capacity", "threads")
         for k in ("noise_scale", "actor_lr", "critic_lr", "grad_clip"):
@@ -333,6 +339,10 @@ def train_dsrl(cfg: DSRLConfig, task: str, seed: int, vla: VLA, rl_token: RLToke
         log(f"dsrl {task}/{seed} warmup ep {warm_ep}: success={row['success']} steps={row['steps']} "
             f"transitions={buf.num_added}")
         warm_ep += 1
+    # Learning starts: x's statistics from the warmup states, frozen from here on (as train_online
+    # does for RLT). Without warmup data RLTAgent.update fits them on its first batch instead.
+    if len(buf) >= 2:
+        agent.fit_state_normalization(data_states(buf.get(slice(0, len(buf)))))
     for _ in range(cfg.initial_updates if len(buf) else 0):
         agent.update(buf.sample(cfg.batch_size, rng))
     learning = {"added": buf.num_added, "updates": agent.num_critic_updates}
@@ -347,14 +357,14 @@ def train_dsrl(cfg: DSRLConfig, task: str, seed: int, vla: VLA, rl_token: RLToke
 
     ro.after_decision = learner_step
 
-    def evaluate():
-        for i, es in enumerate(eval_seeds(cfg.eval_episodes, EVAL_SETTING_BASE["critical"])):
+    def evaluate(final: bool):
+        for i, es in enumerate(round_seeds(final, cfg.eval_episodes, cfg.final_eval_episodes)):
             row = ro.episode(es, "eval")
             eval_rows.append(episode_row(task, METHOD, seed, i, "eval", row) | {"train_episode": s["episode"]} | cum())
         ev = [r for r in eval_rows if r["train_episode"] == s["episode"]]
         if ev:
-            log(f"dsrl {task}/{seed} eval after {s['episode']} episodes: success {sum(r['success'] for r in ev)}/"
-                f"{len(ev)}, mean steps {np.mean([r['steps'] for r in ev]):.0f}")
+            log(f"dsrl {task}/{seed} eval after {s['episode']} episodes{' (final)' if final else ''}: success "
+                f"{sum(r['success'] for r in ev)}/{len(ev)}, mean steps {np.mean([r['steps'] for r in ev]):.0f}")
 
     for ep in range(cfg.episodes_critical):
         row = ro.episode(TRAIN_SEED_BASE + 10_000 * seed + ep, "train")
@@ -364,8 +374,8 @@ def train_dsrl(cfg: DSRLConfig, task: str, seed: int, vla: VLA, rl_token: RLToke
             f"interventions={row['interventions']} updates={agent.num_critic_updates} "
             f"wall={time.perf_counter() - wall0:.0f}s")
         if s["episode"] % cfg.eval_every == 0 and s["episode"] < cfg.episodes_critical:
-            evaluate()
-    evaluate()  # final evaluation (also the only one when episodes_critical == 0)
+            evaluate(final=False)
+    evaluate(final=True)  # the final round (also the only one when episodes_critical == 0)
     ro.env.close()
     summary = {"task": task, "seed": seed, "method": METHOD, "episodes": s["episode"],
                "robot_seconds": s["robot_steps"] * dt, "data_seconds": s["data_steps"] * dt,

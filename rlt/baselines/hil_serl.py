@@ -6,8 +6,10 @@ demonstrations and human interventions. No VLA anywhere.
              by the demos' mean/std); images are rendered and encoded at every control step;
     init     `demo_episodes` (paper: 20) successful critical-phase demonstrations from
              data/demos/<task> fill the demo buffer (reward +1 on a demo's last step, which is
-             terminal: every demo ends in success); `initial_updates` learner updates on them
-             before the first episode, so the actor never acts untrained;
+             terminal: every demo ends in success); the per-feature statistics of x (SACConfig
+             .state_norm "standardize") are fitted on the demo states and frozen for the run;
+             `initial_updates` learner updates on them before the first episode, so the actor
+             never acts untrained;
     episodes `episodes_critical` training episodes from the critical-phase reset; every
              `decision_every` (=10, RLT's chunk C) control steps the intervention rule decides
              whether the operator drives the next 10 steps (so intervention budgets mean the same
@@ -16,8 +18,10 @@ demonstrations and human interventions. No VLA anywhere.
     learner  after every control step the learner catches up to `utd_ratio` critic updates per
              stored online transition; each batch is 50/50 demo/online (RLPD's symmetric
              sampling, `demo_fraction`); updates run synchronously with the rollout;
-    eval     every `eval_every` episodes and at the end: the actor's mean (tanh of the Gaussian
-             mean), no interventions, nothing stored, on the base VLA's evaluation seeds.
+    eval     every `eval_every` episodes `eval_episodes`, and after the last a final round of
+             `final_eval_episodes` (50 = RLT's final round and eval_base's count): the actor's mean
+             (tanh of the Gaussian mean), no interventions, nothing stored, on eval_base's seeds
+             (rlt.rl.online.evaluation_seeds; rlt/baselines/common.py).
 
 Compute at the defaults (one core; measured on this 2-core machine while other jobs kept it at a
 load of ~3, so an idle core is ~1.7x faster): a control step costs ~3.5 ms of physics + rendering
@@ -28,7 +32,10 @@ per second of robot data; RLT does 125) keeps a default run (20 training episode
 rounds of 10) at ~6-9 min on an idle core, 9 being the worst case where every episode runs to
 the 12 s limit: ~12000 training steps x (9.5 + 0.5 x 30) ms + 24000 eval steps x 9.5 ms.
 Measured: episodes_critical=2, eval_episodes=2 took 105 s loaded (48 ms per training step, 12 ms
-per evaluation step). UTD 1 would add ~3 min.
+per evaluation step). UTD 1 would add ~3 min. Since 2026-12-18 the final round has 50 episodes
+(issue 19's protocol): 3 rounds of 10 + 50 = 80 evaluation episodes instead of 40, i.e. up to
+48000 evaluation steps x 9.5 ms, ~4 min more in the worst case (computed from the figures
+above, not measured).
 
 Actions: the env gets 14-D delta actions at 50 Hz. With `gripper: hold` (default) the actor
 outputs the 12 arm deltas and both gripper commands stay at the demos' critical-phase value
@@ -39,8 +46,8 @@ then opens it on about half the steps and the plug drops at once).
 
 Weaker than the original HIL-SERL: no gripper critic (its DQN over discrete open/stay/close for
 tasks that must grasp; here the gripper is held or continuous, see above); no trainable
-spatial-embedding bottleneck on the encoder (LayerNorm + MLP on the pooled features instead);
-no action-space bounding box (the paper's HIL-SERL lacked one too); the ResNet-10 is pretrained
+spatial-embedding bottleneck on the encoder (per-feature standardization + MLP on the pooled
+features instead); no action-space bounding box (the paper's HIL-SERL lacked one too); the ResNet-10 is pretrained
 in this project on a generic image objective, not ImageNet; learner and actor alternate in one
 process instead of running async; operator transitions join the demo buffer at the end of
 their episode, not at once. gamma is per 50 Hz control step (0.99, like RLT), not HIL-SERL's 0.97
@@ -58,7 +65,7 @@ from typing import Any, Callable
 import numpy as np
 import torch
 
-from rlt.baselines.common import check_env_teleop, train_and_evaluate
+from rlt.baselines.common import FINAL_EVAL_EPISODES, check_env_teleop, data_states, train_and_evaluate
 from rlt.baselines.sac import SACAgent, SACConfig
 from rlt.baselines.step_replay import StepReplayBuffer, sample_mixed
 from rlt.config import check_ints
@@ -67,6 +74,7 @@ from rlt.envs.base import ACTION_DIM, ARM_ACTION_DIM, CAMERAS, PROPRIO_DIM
 from rlt.envs.registry import make_env, make_teleop
 from rlt.envs.teleop import TeleopConfig
 from rlt.rl.interventions import InterventionConfig, InterventionRule
+from rlt.rl.online import DECISION_STEPS
 
 METHOD = "hil_serl"
 PROPRIO_STD_FLOOR = 1e-3  # demo proprio std floor (an arm that never moves has std 0)
@@ -85,9 +93,10 @@ class HILSERLConfig:
     episodes_critical: int = 20  # training episodes from the critical-phase reset (RLT's budget)
     initial_updates: int = 500  # learner updates on the demos before the first episode (RLT: 500)
     utd_ratio: float = 0.5  # critic updates per stored online transition (see module docstring)
-    decision_every: int = 10  # control steps between intervention decisions (RLT's chunk C)
+    decision_every: int = DECISION_STEPS  # control steps between intervention decisions (RLT's chunk C)
     eval_every: int = 5  # training episodes between evaluation rounds (and one at the end)
-    eval_episodes: int = 10  # deterministic-policy episodes per round, on the base VLA's eval seeds
+    eval_episodes: int = 10  # deterministic-policy episodes per intermediate round (the first of eval_base's seeds)
+    final_eval_episodes: int = FINAL_EVAL_EPISODES  # episodes of the final round: RLT's / eval_base's 50 seeds
     replay_capacity: int = 50_000  # online transitions (a 20-episode run stores <= 12000)
     image_size: int = 64  # camera resolution; must match the demos'
     gripper: str = "hold"  # "hold": the actor drives the 12 arm-delta dims and both gripper commands
@@ -101,7 +110,8 @@ class HILSERLConfig:
     threads: int = 1  # torch threads
 
     def __post_init__(self):
-        check_ints(self, 0, "demo_episodes", "episodes_critical", "initial_updates", "eval_episodes")
+        check_ints(self, 0, "demo_episodes", "episodes_critical", "initial_updates", "eval_episodes",
+                   "final_eval_episodes")
         check_ints(self, 1, "decision_every", "eval_every", "replay_capacity", "encode_batch", "threads")
         if not 0.0 <= self.demo_fraction <= 1.0:
             raise ValueError(f"HILSERLConfig.demo_fraction must be in [0, 1], got {self.demo_fraction!r}")
@@ -316,7 +326,10 @@ def train_hil_serl(cfg: HILSERLConfig, task: str, seed: int, resnet, log: Callab
     def batch():
         return sample_mixed(demos, online, scfg.batch_size, rng, cfg.demo_fraction)
 
-    # Learning starts on the demos: the actor's first action comes from a trained policy.
+    # Learning starts on the demos: x's statistics from the demo states, frozen from here on
+    # (SACConfig.state_norm); the actor's first action comes from a trained policy.
+    if len(demos) >= 2:
+        agent.fit_state_normalization(data_states(demos.get(slice(0, len(demos)))))
     for _ in range(cfg.initial_updates if len(demos) else 0):
         agent.update(batch())
     start = {"added": online.num_added, "updates": agent.num_critic_updates}
@@ -350,7 +363,8 @@ def train_hil_serl(cfg: HILSERLConfig, task: str, seed: int, resnet, log: Callab
                        eval_episode=lambda env_seed: ro.episode(env_seed, "eval"), cum=cum,
                        status=lambda: f"updates={agent.num_critic_updates} alpha={agent.alpha:.3g} "
                                       f"wall={time.perf_counter() - wall0:.0f}s",
-                       log=log, progress=(lambda: progress(result())) if progress else None)
+                       log=log, progress=(lambda: progress(result())) if progress else None,
+                       final_eval_episodes=cfg.final_eval_episodes)
     s["done"] = True
     env.close()
     return result() | {"agent": agent.state_dict()}

@@ -3,7 +3,8 @@ the distill step): a single-step residual SAC policy on top of the frozen VLA, i
 pretrained with Cal-QL on base-policy rollouts.
 
     base     the frozen VLA as deployed (rlt.vla.policy.VLAPolicy: a 50-step chunk, its first
-             `execute_steps`=20 actions open loop, then re-plan); a_base = the current chunk step;
+             `execute_steps` = 10 actions open loop, then re-plan: eval_base's and RLT's cadence,
+             rlt/baselines/common.py); a_base = the current chunk step;
     action   a = clip(a_base + residual_scale * u, -1, 1), u in (-1, 1) from a tanh-Gaussian
              residual actor pi(u | x, a_base) whose mean starts at exactly 0 (a = a_base);
              residual_scale = 0 executes the base VLA's actions exactly (tested);
@@ -13,9 +14,10 @@ pretrained with Cal-QL on base-policy rollouts.
     probe    `pretrain_episodes` (paper: 50) episodes of the base policy from the critical-phase
              reset, every step stored with its Monte-Carlo return (collect_pld_rollouts; a stage
              may run it once and pass the result in);
-    pretrain `pretrain_updates` Cal-QL updates of the critic on those rollouts (the paper
-             pretrains the critic; `pretrain_actor` also trains the residual actor, as in full
-             Cal-QL);
+    pretrain the per-feature statistics of x (SACConfig.state_norm "standardize") are fitted
+             on the rollouts' states and frozen for the run; then `pretrain_updates` Cal-QL updates
+             of the critic on those rollouts (the paper pretrains the critic; `pretrain_actor` also
+             trains the residual actor, as in full Cal-QL);
     learn    `episodes_critical` training episodes from the critical-phase reset, interventions
              every `decision_every` (=10) steps as for RLT and HIL-SERL (operator actions are
              executed and stored, the VLA keeps stepping its chunk meanwhile so a_base stays
@@ -23,8 +25,9 @@ pretrained with Cal-QL on base-policy rollouts.
              updates per stored online transition, batches 50/50 base rollouts / online data
              (RLPD-style), plain SAC unless `online_cql_alpha` > 0 (Cal-QL's own fine-tuning
              keeps the term);
-    eval     every `eval_every` episodes and at the end: the residual's mean, no interventions,
-             nothing stored, on the base VLA's evaluation seeds.
+    eval     every `eval_every` episodes `eval_episodes`, and after the last a final round of
+             `final_eval_episodes` (50 = RLT's final round and eval_base's count): the residual's
+             mean, no interventions, nothing stored, on eval_base's seeds (evaluation_seeds).
 
 Why the RL token as PLD's state: the question the paper's comparison asks is single-step
 residual RL versus RLT's chunked actor on the same VLA; giving PLD the same VLA representation
@@ -34,7 +37,8 @@ alternative (no rendering or VLA pass between re-plans) and shows what the VLA f
 
 Compute at the defaults (one core; measured on this 2-core machine at a load of ~3, an idle core
 is ~1.7x faster): a control step with the RL-token state costs ~12 ms idle (physics 0.8, rendering
-2.6, VLA backbone + RL token 7.7, the base's re-plan every 20 steps ~0.9, actor 0.3) and 20-30 ms
+2.6, VLA backbone + RL token 7.7, the base's re-plan every 20 steps ~0.9, actor 0.3; re-planning
+every 10 steps since 2026-12-18 doubles that ~0.9, computed, not measured) and 20-30 ms
 loaded; a learner update (x of 156 + a_base 14) ~20 ms loaded, a Cal-QL update (4 sampled actions
 of each of the 3 kinds) ~100-140 ms loaded. `utd_ratio=0.5` keeps the 20 training episodes + 4
 evaluation rounds of 10 at ~6-10 min idle (10: every episode to the 12 s limit). On top: the 50
@@ -42,6 +46,8 @@ probe rollouts, ~50 x (steps per episode) x 12 ms (~4-5 min idle at the base VLA
 and 1000 Cal-QL updates, ~1-2 min; `collect_pld_rollouts` can run as its own stage (like
 `warmup`). Measured (loaded): episodes_critical=2, eval_episodes=2 with 5 probe rollouts took
 228 s: probe 42 s (2096 steps), Cal-QL 139 s, 2 episodes 26 s (797 steps), evaluation 19 s.
+The final round has 50 episodes since 2026-12-18 (issue 19): 80 evaluation episodes per default
+run instead of 40.
 `state: proprio` drops the per-step rendering and VLA pass (~2.5 ms a step).
 
 Weaker than the original PLD: no distillation back into the VLA (not part of the paper's
@@ -61,7 +67,8 @@ from typing import Any, Callable
 import numpy as np
 import torch
 
-from rlt.baselines.common import check_env_teleop, train_and_evaluate
+from rlt.baselines.common import (BASE_EXECUTE_STEPS, FINAL_EVAL_EPISODES, check_env_teleop, data_states,
+                                  train_and_evaluate)
 from rlt.baselines.sac import SACAgent, SACConfig
 from rlt.baselines.step_replay import StepReplayBuffer, sample_mixed
 from rlt.config import check_ints
@@ -69,7 +76,7 @@ from rlt.envs.base import PROPRIO_DIM
 from rlt.envs.registry import make_env, make_teleop
 from rlt.envs.teleop import TeleopConfig
 from rlt.rl.interventions import InterventionConfig, InterventionRule
-from rlt.rl.online import FrozenVLA, episode_row, replans_next, with_images
+from rlt.rl.online import DECISION_STEPS, FrozenVLA, episode_row, replans_next, with_images
 from rlt.vla.policy import VLAPolicy
 
 METHOD = "pld"
@@ -97,10 +104,12 @@ class PLDConfig:
     offline_fraction: float = 0.5  # share of each online batch from the base rollouts (RLPD: 0.5)
     episodes_critical: int = 20  # training episodes from the critical-phase reset (RLT's budget)
     utd_ratio: float = 0.5  # critic updates per stored online transition (see module docstring)
-    execute_steps: int = 20  # base VLA: chunk prefix executed before re-planning (as eval_base)
-    decision_every: int = 10  # control steps between intervention decisions (RLT's chunk C)
+    execute_steps: int = BASE_EXECUTE_STEPS  # base VLA: chunk prefix executed before re-planning
+    #   (10: train_online.execute_steps, = eval_base's and RLT's reference cadence; was 20)
+    decision_every: int = DECISION_STEPS  # control steps between intervention decisions (RLT's chunk C)
     eval_every: int = 5  # training episodes between evaluation rounds (and one at the end)
-    eval_episodes: int = 10  # deterministic-policy episodes per round, on the base VLA's eval seeds
+    eval_episodes: int = 10  # deterministic-policy episodes per intermediate round (the first of eval_base's seeds)
+    final_eval_episodes: int = FINAL_EVAL_EPISODES  # episodes of the final round: RLT's / eval_base's 50 seeds
     replay_capacity: int = 50_000  # online transitions (a 20-episode run stores <= 12000)
     interventions: InterventionConfig = field(default_factory=InterventionConfig)
     env: dict[str, Any] = field(default_factory=dict)  # rlt.envs.base.EnvConfig overrides
@@ -108,7 +117,8 @@ class PLDConfig:
     threads: int = 1  # torch threads
 
     def __post_init__(self):
-        check_ints(self, 0, "pretrain_episodes", "pretrain_updates", "episodes_critical", "eval_episodes")
+        check_ints(self, 0, "pretrain_episodes", "pretrain_updates", "episodes_critical", "eval_episodes",
+                   "final_eval_episodes")
         check_ints(self, 1, "execute_steps", "decision_every", "eval_every", "replay_capacity", "threads")
         for k in ("residual_scale", "pretrain_cql_alpha", "online_cql_alpha", "utd_ratio"):
             if not getattr(self, k) >= 0:
@@ -291,7 +301,11 @@ def train_pld(cfg: PLDConfig, task: str, seed: int, vla, rl_token, log: Callable
     s = {"episode": 0, "robot_steps": int(rollouts["robot_steps"]), "rows": list(rollouts["rows"]),
          "eval_rows": [], "done": False}
 
-    # Cal-QL critic pretraining on the base rollouts (Q of policy actions bounded below by MC returns).
+    # x's statistics from the base rollouts, the data learning starts on, frozen from here on
+    # (SACConfig.state_norm); then Cal-QL critic pretraining on them (Q of policy actions bounded
+    # below by MC returns).
+    if len(offline) >= 2:
+        agent.fit_state_normalization(data_states(offline.get(slice(0, len(offline)))))
     t_pre, pre_info = time.perf_counter(), {}
     for _ in range(cfg.pretrain_updates if len(offline) else 0):
         pre_info = agent.update(offline.sample(agent.cfg.batch_size, rng), cql_alpha=cfg.pretrain_cql_alpha,
@@ -329,7 +343,8 @@ def train_pld(cfg: PLDConfig, task: str, seed: int, vla, rl_token, log: Callable
                        eval_episode=lambda env_seed: ro.episode(env_seed, "eval"), cum=cum,
                        status=lambda: f"updates={agent.num_critic_updates} alpha={agent.alpha:.3g} "
                                       f"wall={time.perf_counter() - wall0:.0f}s",
-                       log=log, progress=(lambda: progress(result())) if progress else None)
+                       log=log, progress=(lambda: progress(result())) if progress else None,
+                       final_eval_episodes=cfg.final_eval_episodes)
     s["done"] = True
     ro.env.close()
     return result() | {"agent": agent.state_dict()}

@@ -1,8 +1,11 @@
 """The baselines' common entry point: `baselines` params -> one run of a method on a task/seed.
 
 Every method gets RLT's environment, action space (14-D deltas at 50 Hz), intervention rule and
-budget (20 critical-phase training episodes) and is evaluated on eval_base's fixed seeds, and
-every run returns {"rows", "eval_rows", "summary", ...} in the per-episode schema of
+budget (20 critical-phase training episodes) and issue 19's protocol (rlt/baselines/common.py):
+evaluation on eval_base's fixed seeds (rlt.rl.online.evaluation_seeds) with a final round of 50,
+the base VLA (PLD, DAgger) re-planning every 10 steps like eval_base and RLT, and x standardized
+per feature with statistics from the data before learning starts (DSRL, HIL-SERL, PLD). Every run
+returns {"rows", "eval_rows", "summary", ...} in the per-episode schema of
 rlt.rl.online.episode_row, so evaluation and plots treat all methods alike.
 """
 

@@ -32,6 +32,15 @@ added to the critic loss when `cql_alpha > 0` (or passed to `update`):
     actions is never pushed below the return the data actually got). `calql_bound=False` gives
     plain CQL.
 
+State normalization (`state_norm`, default "standardize", as RLTConfig.state_norm): the state
+part x of every network input (not a_base, not the action: both are in [-1, 1]) goes through
+rlt.rl.networks' per-feature StateStandardizer, (x - mean) / std, with statistics that
+`fit_state_normalization` sets once from the data available before learning starts (HIL-SERL:
+the demos; PLD: the base rollouts of the Cal-QL pretraining), frozen for the run and saved as
+buffers of the networks. The old default, one per-sample LayerNorm over the whole x
+(`layer_norm`), removed each sample's mean and scale across features: the 28 proprio features
+shared one scale with the image or token features (issue 19, point 5).
+
 NaN guard: a non-finite loss or gradient norm raises FloatingPointError naming the network
 and the quantity before any weight changes.
 """
@@ -50,7 +59,7 @@ from torch import nn
 
 from rlt.config import check_ints
 from rlt.rl.agent import check_finite, guarded_step
-from rlt.rl.networks import clip_straight_through, mlp
+from rlt.rl.networks import STATE_NORMS, StateStandardizer, clip_straight_through, mlp, state_norm_module
 
 
 @dataclass
@@ -68,8 +77,11 @@ class SACConfig:
     num_critics: int = 2  # ensemble size (RLPD uses 10 with num_min_critics=2)
     num_min_critics: int = 0  # target = min over a random subset of this many; 0 = all members
     critic_layer_norm: bool = True  # LayerNorm after each hidden Linear of the critics (RLPD)
-    input_layer_norm: bool = True  # LayerNorm (no affine) on x at every network's input: image
-    #   features, RL tokens and proprio have arbitrary scales; actions are already in [-1, 1]
+    state_norm: str = "standardize"  # normalization of x at every network's input (image features,
+    #   RL tokens and proprio have arbitrary scales; actions are already in [-1, 1]): "standardize" =
+    #   per-feature (x - mean) / std fitted on the data before learning starts, frozen, checkpointed
+    #   (RLT's); "layer_norm" = the old per-sample LayerNorm (no affine) over x, which erases the
+    #   state's scale (issue 19); "none" = raw x
     log_std_min: float = -5.0  # actor log std is tanh-squashed into [log_std_min, log_std_max]
     log_std_max: float = 2.0
 
@@ -109,9 +121,10 @@ class SACConfig:
                    "critic_updates_per_actor_update", "cql_n_actions")
         if not self.hidden_dims or any(h < 1 for h in self.hidden_dims):
             raise ValueError(f"SACConfig.hidden_dims must be a non-empty tuple of ints >= 1, got {self.hidden_dims!r}")
-        if self.input_layer_norm and self.state_dim < 2:
-            raise ValueError("SACConfig.input_layer_norm needs state_dim >= 2 (LayerNorm of one feature is 0); "
-                             "set input_layer_norm=false")
+        if self.state_norm not in STATE_NORMS:
+            raise ValueError(f"SACConfig.state_norm must be one of {STATE_NORMS}, got {self.state_norm!r}")
+        if self.state_norm == "layer_norm" and self.state_dim < 2:
+            raise ValueError("SACConfig.state_norm=layer_norm needs state_dim >= 2 (LayerNorm of one feature is 0)")
         if not 0 <= self.num_min_critics <= self.num_critics:
             raise ValueError(f"SACConfig.num_min_critics must be in [0, num_critics={self.num_critics}], "
                              f"got {self.num_min_critics!r}")
@@ -157,14 +170,24 @@ class SACConfig:
 # --- networks ---------------------------------------------------------------------------------
 
 
+def input_norm(kind: str, dim: int) -> nn.Module:
+    """x's input normalization: RLT's module (rlt.rl.networks.state_norm_module), except that
+    "layer_norm" keeps SAC's old form exactly, without an affine (one before a Linear is absorbed
+    by it, and the ensemble's members would share it)."""
+    if kind == "layer_norm":
+        return nn.LayerNorm(dim, elementwise_affine=False)
+    return state_norm_module(kind, dim)
+
+
 class TanhGaussianActor(nn.Module):
-    """pi(u | x[, a_base]) = tanh(N(mu, sigma^2)); LayerNorm on x only (a_base is in [-1, 1])."""
+    """pi(u | x[, a_base]) = tanh(N(mu, sigma^2)); the input normalization acts on x only (a_base
+    is in [-1, 1])."""
 
     def __init__(self, state_dim: int, extra_dim: int, action_dim: int, hidden_dims: tuple[int, ...],
-                 input_layer_norm: bool, log_std_min: float, log_std_max: float):
+                 state_norm: str, log_std_min: float, log_std_max: float):
         super().__init__()
         self.action_dim, self.log_std_min, self.log_std_max = action_dim, log_std_min, log_std_max
-        self.norm = nn.LayerNorm(state_dim, elementwise_affine=False) if input_layer_norm else nn.Identity()
+        self.norm = input_norm(state_norm, state_dim)
         self.net = mlp(state_dim + extra_dim, hidden_dims, 2 * action_dim)
 
     def zero_mean_head(self) -> None:
@@ -201,17 +224,16 @@ class EnsembleCritic(nn.Module):
     The first layer is split into a state part and an action part, so the state part is
     computed once per state even when many actions per state are scored (the Cal-QL term);
     this is the same function as one Linear over [state, action]. Hidden LayerNorms have
-    per-member affine parameters; the input LayerNorm has none (a per-member affine before a
-    Linear is absorbed by that Linear's weights).
+    per-member affine parameters; the input normalization (`input_norm`) is shared by the members.
     """
 
     def __init__(self, n: int, state_dim: int, action_dim: int, hidden_dims: tuple[int, ...],
-                 layer_norm: bool, input_layer_norm: bool, norm_dim: int | None = None):
+                 layer_norm: bool, state_norm: str, norm_dim: int | None = None):
         super().__init__()
         self.n, self.layer_norm = n, layer_norm
         # only the first `norm_dim` state entries (x) are normalized; a_base passes raw
         self.norm_dim = state_dim if norm_dim is None else norm_dim
-        self.input_layer_norm = input_layer_norm
+        self.norm = input_norm(state_norm, self.norm_dim)
         dims = [state_dim + action_dim, *hidden_dims]
         h0 = hidden_dims[0]
         self.w_state = nn.Parameter(torch.empty(n, state_dim, h0))
@@ -247,9 +269,8 @@ class EnsembleCritic(nn.Module):
         single = a.dim() == 2
         a3 = a[:, None] if single else a
         B, K, A = a3.shape
-        if self.input_layer_norm:
-            x = s[:, : self.norm_dim]
-            s = torch.cat([F.layer_norm(x, x.shape[-1:]), s[:, self.norm_dim:]], dim=-1)
+        if not isinstance(self.norm, nn.Identity):
+            s = torch.cat([self.norm(s[:, : self.norm_dim]), s[:, self.norm_dim:]], dim=-1)
         # one GEMM over all members' first layers: (B, S) @ (S, n*H)
         H = self.w_state.shape[-1]
         hs = (s @ self.w_state.transpose(0, 1).reshape(-1, self.n * H)).view(B, self.n, H).transpose(0, 1)
@@ -273,13 +294,13 @@ class SACAgent:
         with torch.random.fork_rng(devices=[]):  # the seed alone fixes the initial weights
             torch.manual_seed(cfg.seed)
             self.actor = TanhGaussianActor(cfg.state_dim, extra, cfg.action_dim, cfg.hidden_dims,
-                                           cfg.input_layer_norm, cfg.log_std_min, cfg.log_std_max)
+                                           cfg.state_norm, cfg.log_std_min, cfg.log_std_max)
             self.critic = EnsembleCritic(cfg.num_critics, cfg.policy_input_dim, cfg.action_dim, cfg.hidden_dims,
-                                         cfg.critic_layer_norm, cfg.input_layer_norm, norm_dim=cfg.state_dim)
+                                         cfg.critic_layer_norm, cfg.state_norm, norm_dim=cfg.state_dim)
         if cfg.residual:
             self.actor.zero_mean_head()
         self.critic_target = EnsembleCritic(cfg.num_critics, cfg.policy_input_dim, cfg.action_dim, cfg.hidden_dims,
-                                            cfg.critic_layer_norm, cfg.input_layer_norm, norm_dim=cfg.state_dim)
+                                            cfg.critic_layer_norm, cfg.state_norm, norm_dim=cfg.state_dim)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
         self.log_alpha = torch.tensor(math.log(cfg.init_temperature), requires_grad=True)
@@ -295,6 +316,35 @@ class SACAgent:
     @property
     def alpha(self) -> float:
         return float(self.log_alpha.detach().exp())
+
+    # --- state normalization -----------------------------------------------------------------
+
+    def _standardizers(self) -> list[StateStandardizer]:
+        return [m for net in (self.actor, self.critic, self.critic_target) for m in net.modules()
+                if isinstance(m, StateStandardizer)]
+
+    @property
+    def state_normalization_fitted(self) -> bool:
+        """True once the statistics are set (always True for state_norm other than "standardize")."""
+        return all(bool(m.fitted) for m in self._standardizers())
+
+    def fit_state_normalization(self, xs) -> None:
+        """Set the per-feature mean and std of x (state_norm "standardize") from the rows of `xs`,
+        the states of the data available before learning starts, in the actor, the critics and the
+        target critics alike. Once per run (the statistics are frozen with it): a second call is an
+        error, as for RLTAgent.fit_state_normalization."""
+        mods = self._standardizers()
+        if not mods:
+            return
+        if self.state_normalization_fitted:
+            raise RuntimeError("SACAgent.fit_state_normalization: already fitted (the statistics are frozen for the run)")
+        xs = torch.as_tensor(np.asarray(xs, np.float32))
+        if xs.dim() != 2 or xs.shape[1] != self.cfg.state_dim or xs.shape[0] < 2:
+            raise ValueError(f"fit_state_normalization: need (N >= 2, state_dim={self.cfg.state_dim}) states, "
+                             f"got {tuple(xs.shape)}")
+        mean, std = xs.mean(0), xs.std(0)
+        for m in mods:
+            m.fit(mean, std)
 
     # --- policy -------------------------------------------------------------------------------
 
@@ -362,6 +412,10 @@ class SACAgent:
         alpha_cql = self.cfg.cql_alpha if cql_alpha is None else float(cql_alpha)
         if not alpha_cql >= 0:
             raise ValueError(f"cql_alpha must be >= 0, got {cql_alpha!r}")
+        if not self.state_normalization_fitted:
+            # An owner with no data before learning starts (no demos, no base rollouts) gets the
+            # statistics from its first batch, the data learning starts on (RLTAgent does the same).
+            self.fit_state_normalization(torch.cat([batch["x"], batch["next_x"][batch["terminal"] == 0]]))
         info = self._update_critic(batch, alpha_cql)
         self.num_critic_updates += 1
         if update_actor and self.num_critic_updates % self.cfg.critic_updates_per_actor_update == 0:
