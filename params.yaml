@@ -144,6 +144,13 @@ pretrain_resnet:  # rlt.vision.pretrain.ResNetPretrainConfig: stands in for Imag
   threads: 1
 
 baselines:  # rlt/baselines/runner.py: DVC matrix method x task x seed, RLT's env, interventions and budget
+  # Issue 19's protocol, the code defaults of every method (rlt/baselines/common.py): evaluation on
+  # rlt.rl.online.evaluation_seeds (eval_base's episodes), intermediate rounds of eval_episodes: 10,
+  # a final round of final_eval_episodes: 50 (RLT's final round; baselines train and evaluate from the
+  # critical-phase reset only, so no full-task round); PLD's and DAgger's VLA re-plan every
+  # execute_steps: 10 (= train_online.execute_steps and eval_base's); x standardized per feature
+  # (DSRL, and sac.state_norm: standardize for HIL-SERL / PLD) with statistics from the data before
+  # learning starts (warmup, demos, Cal-QL base rollouts), frozen and saved with the agent.
   run: [hil_serl, pld, dsrl, dagger]
   tasks: [ethernet]  # the paper compares baselines on Ethernet
   seeds: [0]  # three_seeds profile: [0, 1, 2]
