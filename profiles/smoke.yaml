@@ -22,15 +22,17 @@ train_online:
   initial_updates: 20
   eval_every: 2
   eval_episodes: 1
+  final_eval_episodes: 1
+  final_eval_episodes_full: 1
   env: {critical_time_limit: 1.0, full_time_limit: 3.0}
 ablations: {seeds: [0]}
 baselines:
   seeds: [0]
-  hil_serl: {demo_episodes: 1, episodes_critical: 1, initial_updates: 10, eval_every: 1, eval_episodes: 1,
+  hil_serl: {demo_episodes: 1, episodes_critical: 1, initial_updates: 10, eval_every: 1, eval_episodes: 1, final_eval_episodes: 1,
              image_size: 32, sac: {hidden_dims: [32, 32], batch_size: 16}, env: {critical_time_limit: 1.0}}
-  pld: {pretrain_episodes: 1, pretrain_updates: 10, episodes_critical: 1, eval_every: 1, eval_episodes: 1,
+  pld: {pretrain_episodes: 1, pretrain_updates: 10, episodes_critical: 1, eval_every: 1, eval_episodes: 1, final_eval_episodes: 1,
         sac: {hidden_dims: [32, 32], batch_size: 16}, env: {critical_time_limit: 1.0}}
-  dsrl: {episodes_critical: 1, warmup_steps: 60, initial_updates: 10, eval_every: 1, eval_episodes: 1,
+  dsrl: {episodes_critical: 1, warmup_steps: 60, initial_updates: 10, eval_every: 1, eval_episodes: 1, final_eval_episodes: 1,
          hidden_dims: [32, 32], batch_size: 16, utd_ratio: 1, env: {critical_time_limit: 1.0}}
-  dagger: {episodes_critical: 1, finetune_steps: 2, finetune_batch_size: 4, eval_episodes: 1,
+  dagger: {episodes_critical: 1, finetune_steps: 2, finetune_batch_size: 4, eval_episodes: 1, final_eval_episodes: 1,
            env: {critical_time_limit: 1.0}}

@@ -546,9 +546,10 @@ def train_online(cfg: TrainOnlineConfig, task: str, seed: int, vla: VLA, rl_toke
 
 
 def _buffer_states(buf: ChunkReplayBuffer) -> np.ndarray:
-    """Every state x the replay holds (x and next_x of its transitions): the warmup data at learning start."""
+    """Every state x the replay holds (x, and next_x where the transition bootstraps: a terminal
+    one stores a zero placeholder there, which is no state): the warmup data at learning start."""
     d = buf.get(slice(0, len(buf)))
-    return np.concatenate([d["x"], d["next_x"]])
+    return np.concatenate([d["x"], d["next_x"][d["terminal"] == 0]])
 
 
 def _train_episodes(cfg, task, seed, method, schedule, ro, s, learner, stored, save, log, stop_after_episodes):
