@@ -155,6 +155,21 @@ def test_replay_needs_x_only_at_stride_offsets_and_extend():
         ChunkReplayBuffer(10, 3, 2, chunk=4, stride=2, gamma=0.99).extend(buf)
 
 
+def test_state_statistics_come_from_real_states_only():
+    """The standardizer's fit reads x and the bootstrapped next_x; a terminated transition's
+    next_x is a zero placeholder, not a state, and must not pull the mean toward 0."""
+    from rlt.rl.online import _buffer_states
+
+    buf = ChunkReplayBuffer(100, 3, 2, chunk=4, stride=2, gamma=0.9)
+    for t in range(6):
+        need = buf.needs_x(t)
+        buf.add(np.full(3, 10.0 + t) if need else None, np.zeros(2), np.ones((4, 2)) if need else None,
+                1.0 if t == 5 else 0.0)
+    buf.end_episode(np.full(3, 16.0), terminated=True)
+    states = _buffer_states(buf)
+    assert len(states) > len(buf) and states.min() >= 10.0  # no zero rows
+
+
 # --- the loop ----------------------------------------------------------------------------------
 
 
