@@ -165,7 +165,7 @@ def test_state_statistics_come_from_real_states_only():
         need = buf.needs_x(t)
         buf.add(np.full(3, 10.0 + t) if need else None, np.zeros(2), np.ones((4, 2)) if need else None,
                 1.0 if t == 5 else 0.0)
-    buf.end_episode(np.full(3, 16.0), terminated=True)
+    buf.end_episode(None, terminated=True)  # as the rollout does: no x_T is computed on termination
     states = _buffer_states(buf)
     assert len(states) > len(buf) and states.min() >= 10.0  # no zero rows
 
