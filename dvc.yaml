@@ -53,6 +53,7 @@ stages:
       - rlt/utils.py
       - rlt/config.py
       - rlt/vla
+      - rlt/data  # the demo dataset reader
       - stages/_common.py
       # one per task in pretrain_vla.tasks (DVC cannot expand a params list into deps)
       - data/demos/ethernet
@@ -136,6 +137,7 @@ stages:
         - rlt/utils.py
         - rlt/config.py
         - rlt/vla
+      - rlt/rl  # rlt.rl.online: the evaluation seeds and the re-plan rendering helpers
         - rlt/rl_token
         - stages/_common.py
         - rlt/envs/__init__.py
