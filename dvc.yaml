@@ -137,7 +137,7 @@ stages:
         - rlt/utils.py
         - rlt/config.py
         - rlt/vla
-      - rlt/rl  # rlt.rl.online: the evaluation seeds and the re-plan rendering helpers
+        - rlt/rl  # rlt.rl.online: the evaluation seeds and the re-plan rendering helpers
         - rlt/rl_token
         - stages/_common.py
         - rlt/envs/__init__.py
