@@ -24,31 +24,10 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from rlt.envs import make_env, make_teleop  # noqa: E402
-from rlt.envs.base import ACTION_DIM  # noqa: E402
+from rlt.eval.probes import lateral_servo, push_only  # noqa: E402
 from rlt.envs.registry import TASKS  # noqa: E402
 
 SEED0 = 1000
-
-
-def _push(env):
-    a = np.zeros(ACTION_DIM)
-    a[6] = a[13] = 1.0
-    a[9] = -1.0
-    return a
-
-
-def _servo(env):
-    a = np.zeros(ACTION_DIM)
-    a[6] = a[13] = 1.0
-    if env.task_name == "ethernet":
-        p, yaw = env.plug_tip_in_port(), env.port_yaw
-    else:
-        p, yaw = env.prong_tips().mean(axis=0), env.socket_yaw
-    c, s = np.cos(yaw), np.sin(yaw)
-    w = np.array([c * p[0] - s * p[1], s * p[0] + c * p[1]])
-    a[7:9] = np.clip(-w / env.config.max_dpos, -1, 1)
-    a[9] = -1.0 if np.hypot(*w) < 0.001 else 0.0
-    return a
 
 
 def measure(task: str, policy: str, setting: str, episodes: int) -> dict:
@@ -59,7 +38,7 @@ def measure(task: str, policy: str, setting: str, episodes: int) -> dict:
         tel = make_teleop(env, seed=seed)
         peak = 0.0
         for _ in range(env.time_limit_steps):
-            a = tel.act(obs) if policy == "teleop" else (_push(env) if policy == "push" else _servo(env))
+            a = tel.act(obs) if policy == "teleop" else (push_only(env) if policy == "push" else lateral_servo(env))
             obs, _, terminated, truncated, info = env.step(a)
             peak = max(peak, info["part_force"])
             if terminated or truncated:

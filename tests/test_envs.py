@@ -11,6 +11,7 @@ import pytest
 
 from conftest import ALL_TASKS, require_task
 from rlt.envs import make_env, make_teleop
+from rlt.eval import probes
 from rlt.envs.base import ACTION_DIM, CAMERAS, SETTINGS
 from rlt.envs.registry import gym_id
 
@@ -134,11 +135,7 @@ def test_teleop_success_rates(task):
 
 
 def push_only(env, obs):
-    """Close both grippers and push the right hand straight down at full speed: a blind plunge."""
-    a = np.zeros(ACTION_DIM)
-    a[6] = a[13] = 1.0
-    a[9] = -1.0
-    return a
+    return probes.push_only(env)
 
 
 @pytest.mark.parametrize("task", ALL_TASKS)
@@ -156,18 +153,7 @@ def test_blind_plunge_fails(task):
 
 
 def lateral_servo(env, obs):
-    """Centre the part over the opening (privileged state), then push down at full speed; no yaw."""
-    a = np.zeros(ACTION_DIM)
-    a[6] = a[13] = 1.0
-    if env.task_name == "ethernet":
-        p, yaw = env.plug_tip_in_port(), env.port_yaw
-    else:
-        p, yaw = env.prong_tips().mean(axis=0), env.socket_yaw
-    c, s = np.cos(yaw), np.sin(yaw)
-    w = np.array([c * p[0] - s * p[1], s * p[0] + c * p[1]])
-    a[7:9] = np.clip(-w / env.config.max_dpos, -1, 1)
-    a[9] = -1.0 if np.hypot(*w) < 0.001 else 0.0
-    return a
+    return probes.lateral_servo(env)
 
 
 @pytest.mark.parametrize("task", ["ethernet", "charger"])

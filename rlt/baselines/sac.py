@@ -59,7 +59,8 @@ from torch import nn
 
 from rlt.config import check_ints
 from rlt.rl.agent import check_finite, guarded_step
-from rlt.rl.networks import STATE_NORMS, StateStandardizer, clip_straight_through, mlp, state_norm_module
+from rlt.rl.networks import (STATE_NORMS, StateStandardizer, clip_straight_through, fit_standardizers, mlp,
+                             standardizers, state_norm_module)
 
 
 @dataclass
@@ -320,8 +321,7 @@ class SACAgent:
     # --- state normalization -----------------------------------------------------------------
 
     def _standardizers(self) -> list[StateStandardizer]:
-        return [m for net in (self.actor, self.critic, self.critic_target) for m in net.modules()
-                if isinstance(m, StateStandardizer)]
+        return standardizers(self.actor, self.critic, self.critic_target)
 
     @property
     def state_normalization_fitted(self) -> bool:
@@ -333,18 +333,7 @@ class SACAgent:
         the states of the data available before learning starts, in the actor, the critics and the
         target critics alike. Once per run (the statistics are frozen with it): a second call is an
         error, as for RLTAgent.fit_state_normalization."""
-        mods = self._standardizers()
-        if not mods:
-            return
-        if self.state_normalization_fitted:
-            raise RuntimeError("SACAgent.fit_state_normalization: already fitted (the statistics are frozen for the run)")
-        xs = torch.as_tensor(np.asarray(xs, np.float32))
-        if xs.dim() != 2 or xs.shape[1] != self.cfg.state_dim or xs.shape[0] < 2:
-            raise ValueError(f"fit_state_normalization: need (N >= 2, state_dim={self.cfg.state_dim}) states, "
-                             f"got {tuple(xs.shape)}")
-        mean, std = xs.mean(0), xs.std(0)
-        for m in mods:
-            m.fit(mean, std)
+        fit_standardizers(self._standardizers(), xs, self.cfg.state_dim, "SACAgent")
 
     # --- policy -------------------------------------------------------------------------------
 

@@ -28,7 +28,7 @@ import torch
 from torch import nn
 
 from rlt.rl.config import RLTConfig
-from rlt.rl.networks import Actor, StateStandardizer, TwinCritic
+from rlt.rl.networks import Actor, StateStandardizer, TwinCritic, fit_standardizers, standardizers
 from rlt.rl.precision import resolve_bf16
 
 
@@ -138,8 +138,7 @@ class RLTAgent:
     # --- state normalization -----------------------------------------------------------------
 
     def _standardizers(self) -> list[StateStandardizer]:
-        return [m for net in (self.actor, self.critic, self.critic_target) for m in net.modules()
-                if isinstance(m, StateStandardizer)]
+        return standardizers(self.actor, self.critic, self.critic_target)
 
     @property
     def state_normalization_fitted(self) -> bool:
@@ -151,19 +150,7 @@ class RLTAgent:
         (the warmup data's states), in the actor, the critics and the target critics alike. Once
         per run: the statistics are part of the run's networks and stay frozen, so a second call
         is an error."""
-        mods = self._standardizers()
-        if not mods:
-            return
-        if self.state_normalization_fitted:
-            raise RuntimeError("RLTAgent.fit_state_normalization: already fitted "
-                               "(the statistics are frozen for the run)")
-        xs = torch.as_tensor(np.asarray(xs, np.float32))
-        if xs.dim() != 2 or xs.shape[1] != self.cfg.state_dim or xs.shape[0] < 2:
-            raise ValueError(f"fit_state_normalization: need (N >= 2, state_dim={self.cfg.state_dim}) states, "
-                             f"got {tuple(xs.shape)}")
-        mean, std = xs.mean(0), xs.std(0)
-        for m in mods:
-            m.fit(mean, std)
+        fit_standardizers(self._standardizers(), xs, self.cfg.state_dim, "RLTAgent")
 
     # --- acting ------------------------------------------------------------------------------
 

@@ -10,6 +10,7 @@ std of 0.05 the clipped sample reaches it anyway.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -43,6 +44,28 @@ class StateStandardizer(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return ((x - self.mean) / self.std).clamp(-self.clip, self.clip)
+
+
+def standardizers(*nets: nn.Module) -> list[StateStandardizer]:
+    """The StateStandardizer modules inside `nets` (an agent's actor, critics and target critics)."""
+    return [m for net in nets for m in net.modules() if isinstance(m, StateStandardizer)]
+
+
+def fit_standardizers(mods: list[StateStandardizer], xs, state_dim: int, owner: str) -> None:
+    """Set the per-feature mean and std of x in every module of `mods` from the rows of `xs` (the
+    states of the data available before learning starts), alike in the actor, the critics and the
+    target critics. Once per run: the statistics are part of the run's networks and stay frozen,
+    so a second call is an error. No modules (state_norm other than "standardize"): nothing to do."""
+    if not mods:
+        return
+    if all(bool(m.fitted) for m in mods):
+        raise RuntimeError(f"{owner}.fit_state_normalization: already fitted (the statistics are frozen for the run)")
+    xs = torch.as_tensor(np.asarray(xs, np.float32))
+    if xs.dim() != 2 or xs.shape[1] != state_dim or xs.shape[0] < 2:
+        raise ValueError(f"fit_state_normalization: need (N >= 2, state_dim={state_dim}) states, got {tuple(xs.shape)}")
+    mean, std = xs.mean(0), xs.std(0)
+    for m in mods:
+        m.fit(mean, std)
 
 
 def state_norm_module(kind: str, state_dim: int) -> nn.Module:
