@@ -68,7 +68,7 @@ def check(params_path: str, profile: str | None) -> None:
               help="critical: reset just before the critical phase; full: the whole task from home.")
 @click.option("--vla-dir", default="data/vla", show_default=True, type=click.Path(file_okay=False),
               help="rlt: where the task's VLA and RL token are.")
-@click.option("--execute-steps", default=20, show_default=True, type=click.IntRange(min=1),
+@click.option("--execute-steps", default=10, show_default=True, type=click.IntRange(min=1),
               help="base: chunk steps executed before re-planning (eval_base.execute_steps).")
 def rollout(task, policy, checkpoint, video, episodes, setting, vla_dir, execute_steps) -> None:
     """Roll out a checkpoint on a task and save a video of the three cameras."""

@@ -8,7 +8,8 @@ Episode i runs evaluation seed i of the setting (the seeds `eval_base` and the o
 evaluation rounds use), exactly as in evaluation: the base VLA re-plans every `execute_steps`
 steps; the RLT actor is deterministic and, in the full task, takes over from the base VLA when
 the critical phase starts. Every `frame_every`-th control step the three cameras are rendered
-side by side (base, left wrist, right wrist), upscaled, so the 64x64 views are readable.
+side by side (base, left wrist, right wrist), upscaled UPSCALE times under a caption
+(rlt.report.media.CameraRecorder, the recorder of the report's GIFs too).
 """
 
 from __future__ import annotations
@@ -26,38 +27,6 @@ UPSCALE = 4  # 64x64 cameras -> 256x256 each
 
 class RolloutError(ValueError):
     """Bad input to a rollout (the message names it); raised before any simulation."""
-
-
-class _Recorder:
-    """Env proxy keeping the three cameras side by side after every FRAME_EVERY-th step. It
-    renders on its own (render_cameras does not touch the physics), so the episode is unchanged."""
-
-    def __init__(self, env, frames: list, frame_every: int):
-        self._env, self.frames, self._every, self._n = env, frames, frame_every, 0
-
-    def __getattr__(self, name):
-        return getattr(self._env, name)
-
-    def _grab(self):
-        cams = self._env.render_cameras()
-        self.frames.append(np.concatenate([cams[c] for c in sorted(cams, key=_camera_order)], axis=1))
-
-    def reset(self, **kw):
-        out = self._env.reset(**kw)
-        self._n = 0
-        self._grab()
-        return out
-
-    def step(self, action):
-        out = self._env.step(action)
-        self._n += 1
-        if self._n % self._every == 0 or out[2] or out[3]:
-            self._grab()
-        return out
-
-
-def _camera_order(name: str) -> int:
-    return {"base": 0, "left_wrist": 1, "right_wrist": 2}.get(name, 3)
 
 
 def check_video_path(video: str | Path) -> Path:
@@ -99,7 +68,7 @@ def check_inputs(task: str, policy: str, checkpoint: str | Path, episodes: int =
 
 
 def record(task: str, policy: str, checkpoint: str | Path, episodes: int = 1, setting: str = "critical",
-           vla_dir: str | Path = "data/vla", execute_steps: int = 20, frame_every: int = FRAME_EVERY,
+           vla_dir: str | Path = "data/vla", execute_steps: int = 10, frame_every: int = FRAME_EVERY,
            on_episode: Callable[[dict], None] | None = None) -> tuple[list[np.ndarray], list[dict]]:
     """Frames and one result row (success, steps, seconds, ...) per episode of `policy` on `task`.
 
@@ -110,6 +79,7 @@ def record(task: str, policy: str, checkpoint: str | Path, episodes: int = 1, se
     from rlt.eval.rollout import eval_seeds, run_episode
     from rlt.eval.vla_eval import SETTING_SEED_BASE, RenderOnReplan
     from rlt.envs.registry import make_env
+    from rlt.report.media import CameraRecorder
 
     check_inputs(task, policy, checkpoint, episodes, setting, vla_dir)
     checkpoint = Path(checkpoint)
@@ -124,11 +94,13 @@ def record(task: str, policy: str, checkpoint: str | Path, episodes: int = 1, se
             from rlt.vla.policy import VLAPolicy
 
             vla = _load(load_vla, checkpoint, "a VLA")
-            env = _Recorder(make_env(task, setting, image_size=vla.config.image_size, render=False), frames,
-                            frame_every)
+            n = vla.config.image_size
+            env = CameraRecorder(make_env(task, setting, image_size=n, render=False), UPSCALE * n,
+                                 f"base {task}/{setting}", frame_every)
             actor = RenderOnReplan(VLAPolicy(vla, execute_steps=execute_steps, instruction=env.instruction), env)
             for seed in seeds:
                 rows.append(run_episode(env, actor, seed, setting))
+                frames += env.frames  # the recorder starts a new clip at every reset
                 if on_episode:
                     on_episode(rows[-1])
         else:
@@ -148,9 +120,11 @@ def record(task: str, policy: str, checkpoint: str | Path, episodes: int = 1, se
             run_cfg = ck.get("config") or {}
             ro = make_rollout(task, vla, tok, agent.cfg, setting, run_cfg.get("env") or {},
                               execute_steps=run_cfg.get("execute_steps", execute_steps), agent=agent)
-            ro.env = _Recorder(ro.env, frames, frame_every)
+            n = ro.env.config.image_size
+            ro.env = CameraRecorder(ro.env, UPSCALE * n, f"rlt {task}/{setting}", frame_every)
             for seed in seeds:
                 rows.append(ro.episode(seed, setting, "eval"))
+                frames += ro.env.frames
                 if on_episode:
                     on_episode(rows[-1])
     return frames, rows
@@ -163,28 +137,25 @@ def _load(fn, path: Path, what: str):
         raise RolloutError(f"{path} cannot be loaded as {what}: {type(e).__name__}: {e}") from None
 
 
-def save_video(frames: list[np.ndarray], path: str | Path, fps: float = 50 / FRAME_EVERY,
-               upscale: int = UPSCALE) -> Path:
-    """Write frames (H x W x 3 uint8) as a GIF (pillow) or MP4 (imageio-ffmpeg), atomically."""
+def save_video(frames: list[np.ndarray], path: str | Path, fps: float = 50 / FRAME_EVERY) -> Path:
+    """Write composed frames (H x W x 3 uint8) as a GIF (rlt.report.media.write_gif) or an MP4
+    (imageio-ffmpeg), atomically."""
+    from rlt.report.media import write_gif
+
     path = check_video_path(path)
     if not frames:
         raise RolloutError("no frames to save")
     path.parent.mkdir(parents=True, exist_ok=True)
-    big = [np.kron(f, np.ones((upscale, upscale, 1), dtype=np.uint8)) if upscale > 1 else f for f in frames]
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
     if path.suffix.lower() == ".gif":
-        from PIL import Image
+        return write_gif(frames, path, fps)
+    import imageio_ffmpeg
 
-        ims = [Image.fromarray(f) for f in big]
-        ims[0].save(tmp, save_all=True, append_images=ims[1:], duration=round(1000 / fps), loop=0)
-    else:
-        import imageio_ffmpeg
-
-        h, w = big[0].shape[:2]
-        writer = imageio_ffmpeg.write_frames(str(tmp), (w, h), fps=fps, macro_block_size=1)
-        writer.send(None)
-        for f in big:
-            writer.send(np.ascontiguousarray(f))
-        writer.close()
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    h, w = frames[0].shape[:2]
+    writer = imageio_ffmpeg.write_frames(str(tmp), (w, h), fps=fps, macro_block_size=1)
+    writer.send(None)
+    for f in frames:
+        writer.send(np.ascontiguousarray(f))
+    writer.close()
     tmp.replace(path)
     return path

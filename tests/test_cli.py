@@ -146,7 +146,9 @@ def test_rollout_films_an_rlt_checkpoint(checkpoints, tmp_path):
     assert r.exit_code == 0, r.output
     gif = Image.open(video)
     # 2 episodes of 25 control steps, a frame every 2nd step plus reset and last: 2 x 14 frames
-    assert gif.n_frames == 28 and gif.size == (3 * 32 * 4, 32 * 4)
+    from rlt.report.media import CAPTION_PX
+
+    assert gif.n_frames == 28 and gif.size == (3 * 32 * 4, 32 * 4 + CAPTION_PX)
     assert "0/2 successes" in r.output
 
 
