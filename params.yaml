@@ -26,7 +26,7 @@ pretrain_vla:  # rlt.vla.recipes.PretrainConfig
     progress: true
   threads: 1  # one thread: with a second busy process, 2 OpenMP threads ran 30x slower (spin-waits)
 
-finetune_vla:  # rlt.vla.recipes.FinetuneConfig (per task; Alg. 1 lines 1-3)
+finetune_vla:  # rlt.rl_token.finetune.FinetuneConfig (per task; Alg. 1 lines 1-3)
   rl_token: {}  # rlt.rl_token.model.RLTokenConfig overrides (defaults: 2+2 layers, width 128, context dropout 0.9)
   train:
     # paper: 2000-10000 on real robot data; sized for 2 CPU cores here. 1500 steps with 4 flow

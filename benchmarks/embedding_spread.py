@@ -20,7 +20,8 @@ import torch
 
 from rlt.envs.base import CAMERAS
 from rlt.rl_token.model import rl_token_inputs
-from rlt.vla.checkpoint import load_vla, load_vla_and_rl_token
+from rlt.rl_token.checkpoint import load_vla_and_rl_token
+from rlt.vla.checkpoint import load_vla
 from rlt.vla.dataset import ChunkDataset, collate_chunks
 from rlt.vla.demos import load_training_episodes, split_heldout
 

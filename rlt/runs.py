@@ -97,7 +97,7 @@ def run_rlt(task: str, seed: int, params_path: str | Path = "params.yaml", root:
     outputs of each checkpoint are written."""
     from rlt.envs.registry import TASKS
     from rlt.rl.online import TrainOnlineConfig, load_checkpoint, summarize_run, train_online
-    from rlt.vla.checkpoint import load_vla_and_rl_token
+    from rlt.rl_token.checkpoint import load_vla_and_rl_token
 
     root = Path(root)
     vla_dir = root / "data/vla" if vla_dir is None else Path(vla_dir)
@@ -135,7 +135,7 @@ def run_ablation(variant: str, seed: int, params_path: str | Path = "params.yaml
     <out_dir>/<variant>/<task>/<seed>/ (default out_dir: <root>/data/runs/ablations)."""
     from rlt.ablations import AblationsConfig, run_variant
     from rlt.rl.online import TrainOnlineConfig, load_checkpoint, summarize_run
-    from rlt.vla.checkpoint import load_vla_and_rl_token
+    from rlt.rl_token.checkpoint import load_vla_and_rl_token
 
     root = Path(root)
     resnet_path = root / "data/vision/resnet10.pt" if resnet_path is None else resnet_path

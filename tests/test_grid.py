@@ -59,7 +59,8 @@ def make_inputs(root: Path, params: dict) -> Path:
     import warmup as warmup_stage
 
     from rlt.rl_token.model import RLToken, RLTokenConfig
-    from rlt.vla.checkpoint import save_rl_token, save_vla
+    from rlt.rl_token.checkpoint import save_rl_token
+    from rlt.vla.checkpoint import save_vla
     from rlt.vla.model import make_vla
 
     torch.manual_seed(0)

@@ -16,7 +16,8 @@ from rlt.eval.vla_eval import EvalBaseConfig
 from rlt.profiles import PROFILES_DIR, load_profile, merged, overrides
 from rlt.rl.online import TrainOnlineConfig, WarmupConfig
 from rlt.vision.pretrain import ResNetPretrainConfig
-from rlt.vla.recipes import FinetuneConfig, PretrainConfig
+from rlt.rl_token.finetune import FinetuneConfig
+from rlt.vla.recipes import PretrainConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 SECTIONS = {"generate_demos": DemosConfig, "pretrain_vla": PretrainConfig, "pretrain_resnet": ResNetPretrainConfig,

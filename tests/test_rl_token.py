@@ -124,16 +124,12 @@ def test_config_errors_name_the_field():
         rl_token_inputs(vla, torch.randn(1, vla.num_tokens, 32), bad)
 
 
-def test_old_import_paths_forward_with_a_deprecation_warning():
-    """rlt.vla.{checkpoint,recipes} forward the names that moved here until every caller moves."""
-    import rlt.rl_token.checkpoint as new_ckpt
-    import rlt.rl_token.finetune as new_ft
-    import rlt.vla.checkpoint as old_ckpt
-    import rlt.vla.recipes as old_recipes
+def test_the_model_package_does_not_export_the_token():
+    """Fine-tuning with the RL token and its checkpoints live in rlt.rl_token; rlt.vla, which the
+    token is built on, has none of their names (the forwarding shims are gone: every caller moved)."""
+    import rlt.vla.checkpoint as vla_ckpt
+    import rlt.vla.recipes as vla_recipes
 
-    with pytest.warns(DeprecationWarning, match="rlt.rl_token.checkpoint.load_vla_and_rl_token"):
-        assert old_ckpt.load_vla_and_rl_token is new_ckpt.load_vla_and_rl_token
-    with pytest.warns(DeprecationWarning, match="rlt.rl_token.finetune.FinetuneConfig"):
-        assert old_recipes.FinetuneConfig is new_ft.FinetuneConfig
-    with pytest.raises(AttributeError):
-        old_ckpt.no_such_name
+    for mod, name in ((vla_ckpt, "load_vla_and_rl_token"), (vla_ckpt, "save_rl_token"),
+                      (vla_recipes, "FinetuneConfig"), (vla_recipes, "run_finetune")):
+        assert not hasattr(mod, name), f"{mod.__name__}.{name}"

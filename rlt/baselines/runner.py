@@ -65,7 +65,8 @@ def run_baseline(method: str, cfg: BaselinesConfig, task: str, seed: int, vla_pa
                  demo_root: Path, resnet_path: Path, log: Callable[[str], None] = print,
                  progress: Callable[[dict], None] | None = None) -> dict:
     """One run of `method`; inputs are loaded here (only those the method reads)."""
-    from rlt.vla.checkpoint import load_vla, load_vla_and_rl_token
+    from rlt.rl_token.checkpoint import load_vla_and_rl_token
+    from rlt.vla.checkpoint import load_vla
 
     mcfg = cfg.config(method)
     if method == "hil_serl":  # no VLA at all

@@ -54,19 +54,3 @@ def load_vla(path: str | os.PathLike, device: str | torch.device | None = None) 
     vla.checkpoint_hash = ckpt["hash"]
     vla.checkpoint_meta = ckpt["meta"]
     return vla.to(device or default_device())
-
-
-# Moved to rlt.rl_token.checkpoint (the model package does not know the token built on it).
-# Forwarded lazily, with a DeprecationWarning, until every caller imports the new module.
-_MOVED = ("CheckpointMismatchError", "save_rl_token", "load_rl_token", "load_vla_and_rl_token")
-
-
-def __getattr__(name: str):
-    if name in _MOVED:
-        import importlib
-        import warnings
-
-        warnings.warn(f"rlt.vla.checkpoint.{name} moved to rlt.rl_token.checkpoint.{name}", DeprecationWarning,
-                      stacklevel=2)
-        return getattr(importlib.import_module("rlt.rl_token.checkpoint"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

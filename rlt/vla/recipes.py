@@ -62,19 +62,3 @@ def run_pretrain(cfg: PretrainConfig, demo_root: Path | str, out_path: Path | st
               "params": num_params(vla), "steps": cfg.train.steps, **loss_summary(history, "loss"),
               "load_seconds": round(t_load, 1), "wall_seconds": round(time.perf_counter() - t0, 1)}
     return report, history
-
-
-# FinetuneConfig and run_finetune moved to rlt.rl_token.finetune (the model package does not know
-# the token built on it). Forwarded lazily, with a DeprecationWarning, until every caller moves.
-_MOVED = ("FinetuneConfig", "run_finetune")
-
-
-def __getattr__(name: str):
-    if name in _MOVED:
-        import importlib
-        import warnings
-
-        warnings.warn(f"rlt.vla.recipes.{name} moved to rlt.rl_token.finetune.{name}", DeprecationWarning,
-                      stacklevel=2)
-        return getattr(importlib.import_module("rlt.rl_token.finetune"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
