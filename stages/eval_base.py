@@ -10,12 +10,14 @@ where episodes end: outcome and furthest phase counts, the critical-phase handov
 from __future__ import annotations
 
 import os
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import click
 import pandas as pd
+from tqdm import tqdm
 
 from _common import load_params, require_files, write_json
 from rlt.envs.base import SETTINGS
@@ -42,7 +44,9 @@ def main(task: str, params_path: str, vla_dir: str, report_dir: str) -> None:
     for setting in SETTINGS:
         n = cfg.episodes(setting)
         if n:
-            rows += evaluate_vla(str(vla_path), task, setting, n, cfg.execute_steps, cfg.workers)
+            with tqdm(total=n, desc=f"eval_base {task}/{setting}", unit="ep", file=sys.stderr) as bar:
+                rows += evaluate_vla(str(vla_path), task, setting, n, cfg.execute_steps, cfg.workers,
+                                     progress=lambda row: bar.update(1))
             click.echo(f"eval_base {task}/{setting}: {sum(r['success'] for r in rows if r['setting'] == setting)}"
                        f"/{n} successes", err=True)
     df = pd.DataFrame(rows)

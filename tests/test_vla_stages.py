@@ -93,6 +93,19 @@ def test_eval_base_writes_episode_rows(pipeline):
     assert {"success", "steps", "seconds", "seed"} <= set(df.columns)
     m = json.loads((tmp / "base" / "ethernet" / "metrics.json").read_text())
     assert m["settings"]["critical"]["episodes"] == 2
+    assert sum(m["episode_ends"]["critical"]["outcomes"].values()) == 2  # where the episodes ended
+    assert {"outcome", "furthest_phase", "handed_over"} <= set(df.columns)
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_evaluate_vla_reports_progress_per_episode_from_any_worker(pipeline, workers):
+    from rlt.eval.vla_eval import evaluate_vla
+
+    tmp, _ = pipeline
+    seen = []
+    rows = evaluate_vla(str(tmp / "vla" / "ethernet.pt"), "ethernet", "critical", 3, workers=workers,
+                        progress=seen.append)
+    assert sorted(r["seed"] for r in seen) == [r["seed"] for r in rows] and len(rows) == 3
 
 
 def test_pretrain_stops_on_params_typo_before_work(tmp_path):

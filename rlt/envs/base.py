@@ -313,7 +313,7 @@ class BimanualEnv(gym.Env):
         impedance control: F = K (x* - x) + D (v* - v), |F| <= F_CAP; the same for the torque.
         The position target sweeps from the previous to the new one within the control step
         (`alpha` in (0, 1]); the orientation target steps (<= max_drot, the damping smooths it).
-        It runs every substep: plain float arithmetic on views of MjData cached at reset is
+        It runs every substep: plain float arithmetic on views of MjData cached at construction is
         several times cheaper here than NumPy on 3-vectors."""
         K, D, Kr, Dr = scene.K_POS, scene.D_POS, scene.K_ROT, scene.D_ROT
         for i, (xpos, xquat, qvel, xfrc) in enumerate(self._hand_views):

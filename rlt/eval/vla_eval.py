@@ -8,7 +8,9 @@ is seeded (env reset and the policy's flow noise), so rows are identical for any
 from __future__ import annotations
 
 import multiprocessing as mp
+import queue
 from dataclasses import dataclass
+from typing import Callable
 
 from rlt.envs.registry import make_env
 from rlt.eval.rollout import evaluate
@@ -55,8 +57,15 @@ class RenderOnReplan:
         return self.policy.act(with_images(self.env, obs) if replans_next(self.policy) else obs)
 
 
+class _Callback:
+    """In-process stand-in for the workers' queue: `put` calls the progress callback."""
+
+    def __init__(self, fn):
+        self.put = fn
+
+
 def _worker(args) -> list[dict]:
-    vla_path, task, setting, seeds, execute_steps, labels = args
+    vla_path, task, setting, seeds, execute_steps, labels, done = args
     import torch
 
     from rlt.vla.checkpoint import load_vla
@@ -67,23 +76,35 @@ def _worker(args) -> list[dict]:
     env = make_env(task, setting, image_size=vla.config.image_size, render=False)
     policy = RenderOnReplan(VLAPolicy(vla, execute_steps=execute_steps, instruction=env.instruction), env)
     with torch.no_grad():
-        rows = evaluate(env, policy, seeds, **labels)
+        rows = evaluate(env, policy, seeds, progress=done.put if done is not None else None, **labels)
     env.close()
     return rows
 
 
 def evaluate_vla(vla_path: str, task: str, setting: str, n_episodes: int, execute_steps: int = 10,
-                 workers: int = 2, method: str = "base") -> list[dict]:
-    """Per-episode rows of the VLA at `vla_path` on `n_episodes` fixed evaluation seeds."""
+                 workers: int = 2, method: str = "base", progress: Callable[[dict], None] | None = None) -> list[dict]:
+    """Per-episode rows of the VLA at `vla_path` on `n_episodes` fixed evaluation seeds;
+    `progress(row)` is called as each episode ends (from this process, whichever worker ran it)."""
     seeds = evaluation_seeds(setting, n_episodes)  # the seeds RLT's final round uses too
     labels = {"task": task, "method": method, "setting": setting}
     shards = [seeds[i::workers] for i in range(workers) if seeds[i::workers]]
-    jobs = [(str(vla_path), task, setting, s, execute_steps, labels) for s in shards]
-    if len(jobs) <= 1:
-        parts = [_worker(j) for j in jobs]
+    if len(shards) <= 1:
+        done = _Callback(progress) if progress else None
+        parts = [_worker((str(vla_path), task, setting, s, execute_steps, labels, done)) for s in shards]
     else:
-        with mp.get_context("spawn").Pool(len(jobs)) as pool:
-            parts = pool.map(_worker, jobs)
+        ctx = mp.get_context("spawn")
+        with ctx.Manager() as manager, ctx.Pool(len(shards)) as pool:
+            done = manager.Queue() if progress else None
+            jobs = [(str(vla_path), task, setting, s, execute_steps, labels, done) for s in shards]
+            result = pool.map_async(_worker, jobs)
+            while progress and not result.ready():
+                try:
+                    progress(done.get(timeout=0.5))
+                except queue.Empty:
+                    pass
+            parts = result.get()
+            while progress and not done.empty():
+                progress(done.get())
     rows = sorted((r for p in parts for r in p), key=lambda r: r["seed"])
     for i, r in enumerate(rows):
         r["episode"] = i
