@@ -14,7 +14,10 @@ moves, and its rest offset depends on how the grip sits in the hand. So the tip 
 located from the wrist cameras and the hand must settle before the descent. A tip that
 lands on the rim or beside the head does not enter: the tail bends away and the operator
 has to lift it and realign; pushed with the grip off the slot axis, the tail tilts in the slot
-and wedges. A tail bent to its joint limit counts as kinked (failure).
+and wedges. A tail bent to its joint limit counts as kinked (failure). At the critical reset (camera
+geometry at 20 resets, 64 x 64) the left wrist camera, on the hand that holds the head, sees the
+slot from ~3 cm: 0.7-0.8 mm per pixel; the right one from ~13 cm: 3.0-3.5 mm per pixel. The
+0.25 mm fit is below a pixel in both.
 """
 
 from __future__ import annotations
