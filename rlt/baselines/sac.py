@@ -59,8 +59,7 @@ from torch import nn
 
 from rlt.config import check_ints
 from rlt.rl.agent import check_finite, guarded_step
-from rlt.rl.networks import (STATE_NORMS, StateStandardizer, clip_straight_through, fit_standardizers, mlp,
-                             standardizers, state_norm_module)
+from rlt.rl.networks import STATE_NORMS, StandardizedState, clip_straight_through, mlp, state_norm_module
 
 
 @dataclass
@@ -288,7 +287,7 @@ class EnsembleCritic(nn.Module):
 # --- the agent ----------------------------------------------------------------------------------
 
 
-class SACAgent:
+class SACAgent(StandardizedState):
     def __init__(self, cfg: SACConfig):
         self.cfg = cfg
         extra = cfg.action_dim if cfg.residual else 0
@@ -317,23 +316,6 @@ class SACAgent:
     @property
     def alpha(self) -> float:
         return float(self.log_alpha.detach().exp())
-
-    # --- state normalization -----------------------------------------------------------------
-
-    def _standardizers(self) -> list[StateStandardizer]:
-        return standardizers(self.actor, self.critic, self.critic_target)
-
-    @property
-    def state_normalization_fitted(self) -> bool:
-        """True once the statistics are set (always True for state_norm other than "standardize")."""
-        return all(bool(m.fitted) for m in self._standardizers())
-
-    def fit_state_normalization(self, xs) -> None:
-        """Set the per-feature mean and std of x (state_norm "standardize") from the rows of `xs`,
-        the states of the data available before learning starts, in the actor, the critics and the
-        target critics alike. Once per run (the statistics are frozen with it): a second call is an
-        error, as for RLTAgent.fit_state_normalization."""
-        fit_standardizers(self._standardizers(), xs, self.cfg.state_dim, "SACAgent")
 
     # --- policy -------------------------------------------------------------------------------
 

@@ -28,7 +28,7 @@ import torch
 from torch import nn
 
 from rlt.rl.config import RLTConfig
-from rlt.rl.networks import Actor, StateStandardizer, TwinCritic, fit_standardizers, standardizers
+from rlt.rl.networks import Actor, StandardizedState, TwinCritic
 from rlt.rl.precision import resolve_bf16
 
 
@@ -102,7 +102,7 @@ def set_adam_kernel(opt: torch.optim.Adam, fused: bool) -> None:
         g["fused"], g["foreach"] = (True, False) if fused else (None, True)
 
 
-class RLTAgent:
+class RLTAgent(StandardizedState):
     def __init__(self, cfg: RLTConfig):
         self.cfg = cfg
         net_kw = dict(state_norm=cfg.state_norm, hidden_layer_norm=cfg.hidden_layer_norm)
@@ -134,23 +134,6 @@ class RLTAgent:
 
     def _autocast(self):
         return torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16)
-
-    # --- state normalization -----------------------------------------------------------------
-
-    def _standardizers(self) -> list[StateStandardizer]:
-        return standardizers(self.actor, self.critic, self.critic_target)
-
-    @property
-    def state_normalization_fitted(self) -> bool:
-        """True once the statistics are set (always True for state_norm other than "standardize")."""
-        return all(bool(m.fitted) for m in self._standardizers())
-
-    def fit_state_normalization(self, xs) -> None:
-        """Set the per-feature mean and std of x (state_norm "standardize") from the rows of `xs`
-        (the warmup data's states), in the actor, the critics and the target critics alike. Once
-        per run: the statistics are part of the run's networks and stay frozen, so a second call
-        is an error."""
-        fit_standardizers(self._standardizers(), xs, self.cfg.state_dim, "RLTAgent")
 
     # --- acting ------------------------------------------------------------------------------
 

@@ -68,6 +68,25 @@ def fit_standardizers(mods: list[StateStandardizer], xs, state_dim: int, owner: 
         m.fit(mean, std)
 
 
+class StandardizedState:
+    """State normalization for an agent with `actor`, `critic`, `critic_target` and
+    `cfg.state_dim` (RLTAgent, SACAgent): one fit of the StateStandardizers inside them."""
+
+    def _standardizers(self) -> list[StateStandardizer]:
+        return standardizers(self.actor, self.critic, self.critic_target)
+
+    @property
+    def state_normalization_fitted(self) -> bool:
+        """True once the statistics are set (always True for state_norm other than "standardize")."""
+        return all(bool(m.fitted) for m in self._standardizers())
+
+    def fit_state_normalization(self, xs) -> None:
+        """Set the per-feature mean and std of x (state_norm "standardize") from the rows of `xs`,
+        the states of the data available before learning starts (RLT: the warmup data), in the
+        actor, the critics and the target critics alike. Once per run: a second call is an error."""
+        fit_standardizers(self._standardizers(), xs, self.cfg.state_dim, type(self).__name__)
+
+
 def state_norm_module(kind: str, state_dim: int) -> nn.Module:
     """The input normalization of x named by RLTConfig.state_norm."""
     if kind == "standardize":

@@ -1,12 +1,12 @@
 """Ethernet insertion: push an 8P8C-like connector into a recessed port until its latch clicks.
 
 Difficulty (paper Sec. V-A), as a real port has it:
-- a tight fit: 0.15 mm clearance per side and a 0.4 mm rounded lead-in, so the entry captures
-  about +-0.55 mm laterally and a couple of degrees of yaw (the section is 12 x 8 mm: a yaw
-  error of delta moves the corners by ~4 mm x delta). At the critical phase the right wrist
-  camera sees the mouth from ~10 cm, about 2.4 mm per pixel at 64 x 64 (0.6 mm at 256): the
-  capture is a fraction of a pixel, so the last millimetre needs the compliance and probing a
-  person uses (`WRIST_MM_PER_PX` below, measured from the camera geometry at the reset);
+- a tight fit: 0.15 mm clearance per side and a 0.4 mm rounded lead-in, so by its geometry the
+  entry captures about +-0.55 mm laterally and a couple of degrees of yaw (the section is
+  12 x 8 mm: a yaw error of delta moves the corners by ~4 mm x delta). At the critical phase the
+  right wrist camera sees the mouth from ~10 cm: 2.1-2.8 mm per pixel at 64 x 64 (camera
+  geometry at 20 critical resets; ~0.6 mm at 256): the capture is a fraction of a pixel, so the
+  last millimetre needs the compliance and probing a person uses;
 - a latch detent: a spring-loaded capsule (5 N preload) protrudes into the port; the plug's
   side has a notch it clicks into at the seated depth. Passing it takes a decisive push of
   ~10-20 N; once clicked, the plug resists a pull-out (the success check releases the grasp in
@@ -47,7 +47,6 @@ PULL_OUT_N, PULL_OUT_S = 4.0, 0.1
 PULL_OUT_PLAY = 0.0025  # how far a latched plug may rise under the pull-out force
 CRACK_N = 60.0
 RIM_N = 20.0
-WRIST_MM_PER_PX = 2.4  # at 64 px, right wrist camera to the port mouth at the critical reset
 PORT_CENTER = np.array([0.12, 0.10])
 # The plug is held with its top 5 mm inside the fingers: tip 7.4 cm below the hand origin.
 PLUG_IN_HAND = np.array([0.0, 0.0, -0.05 - PLUG_HZ + 0.005])
