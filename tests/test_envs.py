@@ -213,7 +213,7 @@ def test_detectors_on_set_states(task):
     env = _seated(task)
     assert env.is_success() and env.failure_reason() is None
     env.reset(seed=5003)
-    assert not env.is_success() and env.failure_reason() is None  # a near-miss start: neither
+    assert not env.is_success() and env.failure_reason() is None  # the untouched critical reset: neither
     still = np.zeros(ACTION_DIM)
     for _ in range(20):  # open both grippers: the part drops after the jaws' travel
         _, _, terminated, _, info = env.step(still)
