@@ -31,6 +31,37 @@ stages:
         - reports/demos/${item}.json:
             cache: false
 
+  generate_corpus:
+    foreach: ${generate_corpus.tasks}
+    do:
+      cmd: python stages/generate_corpus.py --task ${item}
+      deps:
+        - stages/generate_corpus.py
+        - stages/_common.py
+        - rlt/config.py
+        - rlt/data
+        - rlt/envs/__init__.py
+        - rlt/envs/base.py
+        - rlt/envs/fixtures.py
+        - rlt/envs/geometry.py
+        - rlt/envs/registry.py
+        - rlt/envs/scene.py
+        - rlt/envs/teleop.py
+        - rlt/envs/tasks/__init__.py
+        - rlt/envs/tasks/${item}.py
+      params:  # not `workers` (output is identical for any value) or `tasks`
+        - generate_corpus.seed
+        - generate_corpus.image_size
+        - generate_corpus.episodes_critical
+        - generate_corpus.episodes_full
+        - generate_corpus.image_stride
+        - generate_corpus.dart
+        - generate_corpus.teleop
+      outs:
+        - data/corpus/${item}
+        - reports/corpus/${item}.json:
+            cache: false
+
   demos_report:
     cmd: python stages/demos_report.py
     deps:
@@ -60,6 +91,10 @@ stages:
       - data/demos/charger
       - data/demos/screw
       - data/demos/zip_tie
+      - data/corpus/ethernet
+      - data/corpus/charger
+      - data/corpus/screw
+      - data/corpus/zip_tie
     params:
       - pretrain_vla
     outs:

@@ -14,6 +14,22 @@ generate_demos:  # rlt.data.collect.DemosConfig
   # e.g. noise_std, contact_speed, probe_prob, max_probes, pause_prob.
   teleop: {}
 
+generate_corpus:  # rlt.data.corpus.CorpusConfig: the pretraining corpus (stands in for pi0.6's broad robot data)
+  tasks: [ethernet, charger, screw, zip_tie]  # dvc.yaml foreach runs one stage per task
+  seed: 0  # its own seed stream ("corpus"): never the demos' or the statistics' episodes
+  image_size: 64
+  episodes_critical: 200  # per task; every episode is kept (the operator's action labels each state)
+  episodes_full: 50
+  image_stride: 2  # cameras on every 2nd frame (rendering is most of an episode's cost)
+  dart:  # rlt.data.collect.DartConfig: bursts of drift on the executed action; the operator's is recorded
+    noise_std: 0.3
+    tau: 0.1
+    burst_rate: 0.5
+    burst_seconds: 0.3
+    contact_scale: 0.5
+  teleop: {}
+  workers: 2
+
 pretrain_vla:  # rlt.vla.recipes.PretrainConfig
   tasks: [ethernet, charger, screw, zip_tie]  # multi-task, language-conditioned generalist
   model: {}  # rlt.vla.model.VLAConfig overrides (defaults: d=128, 4 layers, 64x64, H=50, 10 flow steps)

@@ -21,6 +21,7 @@ import yaml
 # section -> "module:Class" of the typed config its stage loads (imported lazily: cheap to list)
 SECTIONS = {
     "generate_demos": "rlt.data.collect:DemosConfig",
+    "generate_corpus": "rlt.data.corpus:CorpusConfig",
     "pretrain_vla": "rlt.vla.recipes:PretrainConfig",
     "pretrain_resnet": "rlt.vision.pretrain:ResNetPretrainConfig",
     "finetune_vla": "rlt.rl_token.finetune:FinetuneConfig",
@@ -34,7 +35,7 @@ SECTIONS = {
 UNTYPED_SECTIONS = {"report": {"video_tasks", "video_seed"}}
 
 # Dotted keys whose value is a task name, a list of them, or a mapping keyed by them.
-TASK_KEYS = ("generate_demos.tasks", "pretrain_vla.tasks", "train_online.tasks", "train_online.task_rlt",
+TASK_KEYS = ("generate_demos.tasks", "generate_corpus.tasks", "pretrain_vla.tasks", "train_online.tasks", "train_online.task_rlt",
              "train_online.episodes_full", "ablations.task", "baselines.tasks", "report.video_tasks")
 
 
@@ -97,6 +98,15 @@ def check_params(params: dict, where: str = "params.yaml") -> list[str]:
         section, leaf = key.split(".", 1)
         if not any(f"{section}: {leaf}:" in q or f"{key}:" in q for q in problems):
             problems += task_problems(params, where, [key])
+    pre = params.get("pretrain_vla") or {}
+    if pre.get("use_corpus", True):
+        from rlt.vla.recipes import TASK_NAMES
+
+        corpus = set(_get(params, "generate_corpus.tasks") or TASK_NAMES)
+        missing = [t for t in pre.get("tasks") or TASK_NAMES if t not in corpus]
+        if missing:
+            problems.append(f"{where}: pretrain_vla.tasks: {missing} have no corpus (not in generate_corpus.tasks); "
+                            f"add them there or set pretrain_vla.use_corpus: false")
     return problems
 
 
@@ -120,16 +130,25 @@ def dvc_deps_problems(params: dict, dvc_yaml: str | Path) -> list[str]:
         wanted = _get(params, key)
         if not isinstance(wanted, (list, tuple)):
             continue
-        deps = [Path(d) for d in stages[stage].get("deps", [])]
-        named = {t for d in deps for t in TASKS if t in d.parts or d.name == f"{t}.json"}
-        for t in wanted:
-            if t in TASKS and t not in named:
-                problems.append(f"{dvc_yaml}: {stage}: deps name no file of task {t!r} (in {key}); add its "
-                                f"files as for the other tasks (DVC cannot expand a params list into deps)")
-        made = _get(params, "generate_demos.tasks") or []  # the tasks whose demos a clone makes
-        for t in sorted(named - set(made)):
-            problems.append(f"{dvc_yaml}: {stage}: deps name files of task {t!r}, which generate_demos.tasks "
-                            f"does not list; remove them (a fresh clone would not make them)")
+        # Deps grouped by family (data/demos/<task>, data/corpus/<task>, reports/demos/<task>.json):
+        # every family that names some task must name each wanted one.
+        families: dict[str, set[str]] = {}
+        for d in map(Path, stages[stage].get("deps", [])):
+            for t in TASKS:
+                if t in d.parts or d.name == f"{t}.json":
+                    families.setdefault(str(d).replace(t, "<task>"), set()).add(t)
+        for family, named in families.items():
+            for t in wanted:
+                if t in TASKS and t not in named:
+                    problems.append(f"{dvc_yaml}: {stage}: deps name no file of task {t!r} (in {key}) among "
+                                    f"{family}; add its files as for the other tasks (DVC cannot expand a params "
+                                    f"list into deps)")
+            # the tasks whose files a fresh clone makes
+            maker = "generate_corpus.tasks" if family.startswith("data/corpus") else "generate_demos.tasks"
+            made = _get(params, maker) or []
+            for t in sorted(named - set(made)):
+                problems.append(f"{dvc_yaml}: {stage}: deps name files of task {t!r}, which {maker} "
+                                f"does not list; remove them (a fresh clone would not make them)")
     return problems
 
 

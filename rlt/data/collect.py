@@ -29,7 +29,7 @@ from rlt.envs.base import CAMERAS, SETTINGS, BimanualEnv
 from rlt.envs.registry import TASKS, env_class, make_env, make_teleop
 from rlt.envs.teleop import TeleopConfig
 
-PURPOSES = ("stats", "demos")
+PURPOSES = ("stats", "demos", "corpus")  # appended only: an index seeds a stream
 
 
 @dataclass(frozen=True)
@@ -81,6 +81,7 @@ class EpisodeResult:
     pauses: int
     dt: float
     frames: EpisodeData | None = None
+    failure_reason: str | None = None
 
     @property
     def seconds(self) -> float:
@@ -114,25 +115,81 @@ def episode_seeds(base_seed: int, task: str, setting: str, purpose: str, n: int)
     return out
 
 
+@dataclass(frozen=True)
+class DartConfig:
+    """DART (Laskey et al., 2017): noise injected into the *executed* action while the operator's
+    own action is what gets recorded. The reactive operator then corrects from states off its own
+    path, so the data holds recoveries from the kind of drift a learner makes. The noise comes in
+    bursts (a drift for `burst_seconds`, then none until the next): constant noise as large as a
+    learner's drift keeps the operator from ever finishing the fine alignment. Off (0) for the task
+    demos; the pretraining corpus uses it."""
+
+    noise_std: float = 0.0  # std of the perturbation within a burst, normalized action units (0 = off)
+    tau: float = 0.1  # seconds: correlation time (an OU process: a drift, not white jitter)
+    burst_rate: float = 0.5  # bursts started per second (Poisson)
+    burst_seconds: float = 0.3  # length of a burst
+    contact_scale: float = 0.5  # multiplier once in the critical phase (a person steadies near contact)
+
+    def __post_init__(self):
+        for k in ("noise_std", "tau", "burst_rate", "burst_seconds", "contact_scale"):
+            if getattr(self, k) < 0:
+                raise ValueError(f"dart.{k} must be >= 0, got {getattr(self, k)}")
+
+
+class Perturbation:
+    """The burst perturbation of one episode (motion dims only; the grippers are never perturbed)."""
+
+    def __init__(self, cfg: DartConfig, dt: float, seed: int):
+        self.cfg, self.rng, self.dt = cfg, np.random.default_rng(seed), dt
+        self.decay = float(np.exp(-dt / max(cfg.tau, 1e-6)))
+        self.state = np.zeros(14)
+        self.left = 0  # steps left in the current burst
+        self.mask = np.ones(14)
+        self.mask[[6, 13]] = 0.0
+
+    def __call__(self, critical: bool) -> np.ndarray:
+        cfg, d = self.cfg, self.decay
+        if self.left == 0 and self.rng.random() < cfg.burst_rate * self.dt:
+            self.left = max(1, int(round(cfg.burst_seconds / self.dt)))
+            self.state = self.rng.standard_normal(14)
+        if self.left == 0:
+            return np.zeros(14)
+        self.left -= 1
+        self.state = d * self.state + np.sqrt(1 - d * d) * self.rng.standard_normal(14)
+        return cfg.noise_std * (cfg.contact_scale if critical else 1.0) * self.state * self.mask
+
+
 def run_teleop_episode(env: BimanualEnv, teleop_config: TeleopConfig, env_seed: int, teleop_seed: int,
-                       record: bool = False) -> EpisodeResult:
+                       record: bool = False, dart: DartConfig | None = None, image_stride: int = 1) -> EpisodeResult:
     """Run the scripted operator from `env.reset(seed=env_seed)` until success, failure or timeout.
 
-    With `record`, keep every frame (observation at t, action from it); the env must render.
+    With `record`, keep every frame (observation at t, the operator's action from it) and the
+    cameras every `image_stride`-th frame (stride 1: the env must render; above 1 it may run
+    unrendered, and the cameras are rendered just at those frames). With `dart` the executed
+    action is the operator's plus a perturbation (seeded from `teleop_seed`); the recorded one is
+    the operator's.
     """
+    if image_stride < 1:
+        raise ValueError(f"image_stride must be >= 1, got {image_stride}")
     obs, info = env.reset(seed=env_seed)
     tel = make_teleop(env, teleop_config, seed=teleop_seed)
-    proprio, actions, critical = [], [], []
+    perturb = Perturbation(dart, env.dt, teleop_seed + 1) if dart is not None and dart.noise_std > 0 else None
+    proprio, actions, critical, keyframes = [], [], [], []
     images: dict[str, list] = {cam: [] for cam in CAMERAS}
     while True:
         action = tel.act(obs)
         if record:
+            t = len(actions)
             proprio.append(obs["proprio"])
             actions.append(action)
             critical.append(info["critical_phase"])
-            for cam in CAMERAS:
-                images[cam].append(obs[cam])
-        obs, _, terminated, truncated, info = env.step(action)
+            if t % image_stride == 0:
+                keyframes.append(t)
+                frame = obs if CAMERAS[0] in obs else env.render_cameras()
+                for cam in CAMERAS:
+                    images[cam].append(frame[cam])
+        executed = action if perturb is None else np.clip(action + perturb(info["critical_phase"]), -1.0, 1.0)
+        obs, _, terminated, truncated, info = env.step(executed.astype(np.float32))
         if terminated or truncated:
             break
     frames = None
@@ -140,11 +197,13 @@ def run_teleop_episode(env: BimanualEnv, teleop_config: TeleopConfig, env_seed: 
         frames = EpisodeData(task=env.task_name, instruction=env.instruction, setting=env.setting,
                              proprio=np.stack(proprio), action=np.stack(actions).astype(np.float32),
                              critical=np.array(critical, bool), images={c: np.stack(v) for c, v in images.items()},
-                             success=bool(info["success"]))
+                             success=bool(info["success"]),
+                             image_frames=None if image_stride == 1 else np.array(keyframes, np.int64))
     return EpisodeResult(task=env.task_name, setting=env.setting, env_seed=env_seed, teleop_seed=teleop_seed,
                          steps=info["step"], success=bool(info["success"]), failure=bool(info["failure"]),
                          truncated=bool(truncated), critical_steps=tel.stats.critical_steps,
-                         retreats=tel.stats.retreats, pauses=tel.stats.pauses, dt=env.dt, frames=frames)
+                         retreats=tel.stats.retreats, pauses=tel.stats.pauses, dt=env.dt, frames=frames,
+                         failure_reason=info.get("failure_reason"))
 
 
 _WORKER_ENVS: dict[tuple, BimanualEnv] = {}
@@ -152,11 +211,13 @@ _WORKER_ENVS: dict[tuple, BimanualEnv] = {}
 
 def _episode_job(args) -> EpisodeResult:
     """One teleop episode in a worker process (envs are built once per process and reused)."""
-    task, setting, image_size, render, teleop_config, env_seed, teleop_seed, record = args
+    task, setting, image_size, render, teleop_config, env_seed, teleop_seed, record, *extra = args
+    dart, image_stride = extra if extra else (None, 1)
     key = (task, setting, image_size, render)
     if key not in _WORKER_ENVS:
         _WORKER_ENVS[key] = make_env(task, setting, image_size=image_size, render=render)
-    return run_teleop_episode(_WORKER_ENVS[key], teleop_config, env_seed, teleop_seed, record=record)
+    return run_teleop_episode(_WORKER_ENVS[key], teleop_config, env_seed, teleop_seed, record=record,
+                              dart=dart, image_stride=image_stride)
 
 
 class EpisodeRunner:

@@ -9,7 +9,10 @@ A frame row holds the observation at step t and the action taken from it:
 episode, frame, timestamp, task, instruction, setting, proprio (28 float32), action (14 float32),
 phase ("pre_critical" / "critical", the latched critical-phase flag of the observation),
 episode_success, next.reward, next.done, and one PNG-encoded binary column per camera.
-PNG keeps 64x64 renders exact (lossless) and ~5x smaller than raw pixels.
+PNG keeps 64x64 renders exact (lossless) and ~5x smaller than raw pixels. A dataset may keep
+images on a subset of frames only (the pretraining corpus renders every `image_stride`-th frame:
+rendering is most of an episode's cost): the other frames' image cells are empty bytes, frame 0
+always has one, and `image_frames(df)` lists the frames that do.
 
 Every file is written to a temporary name and moved into place with `os.replace`, so a reader
 never sees a half-written file. Readers validate the schema and raise `DemoFormatError`
@@ -74,11 +77,15 @@ class EpisodeData:
     proprio: np.ndarray  # (T, 28) float32
     action: np.ndarray  # (T, 14) float32
     critical: np.ndarray  # (T,) bool: the observation's latched critical-phase flag
-    images: dict[str, np.ndarray]  # camera -> (T, H, W, 3) uint8
+    images: dict[str, np.ndarray]  # camera -> (K, H, W, 3) uint8: the frames in `image_frames`
     success: bool
+    image_frames: np.ndarray | None = None  # (K,) increasing frame indices with images, from 0; None = all T
 
     def __len__(self) -> int:
         return len(self.action)
+
+    def frames_with_images(self) -> np.ndarray:
+        return np.arange(len(self)) if self.image_frames is None else np.asarray(self.image_frames, np.int64)
 
 
 # --- images ----------------------------------------------------------------------------------
@@ -97,11 +104,17 @@ def decode_png(data: bytes) -> np.ndarray:
         return np.asarray(im.convert("RGB"))
 
 
+def image_frames(df: pd.DataFrame) -> np.ndarray:
+    """Row positions of an episode DataFrame whose frames carry images (all rows in a demo set)."""
+    return np.flatnonzero(df[CAMERAS[0]].map(len).to_numpy() > 0)
+
+
 def decode_images(df: pd.DataFrame, camera: str) -> np.ndarray:
-    """Decode one camera column of an episode DataFrame to a uint8 array (T, H, W, 3)."""
+    """Decode one camera column of an episode DataFrame to a uint8 array (K, H, W, 3): the K rows
+    that carry images (every row, except in a dataset recorded with an image stride)."""
     if camera not in df.columns:
         raise KeyError(f"no camera column {camera!r}; columns: {list(df.columns)}")
-    return np.stack([decode_png(b) for b in df[camera]])
+    return np.stack([decode_png(b) for b in df[camera] if len(b)])
 
 
 def stack_vectors(df: pd.DataFrame, column: str) -> np.ndarray:
@@ -154,6 +167,12 @@ def episode_table(ep: EpisodeData, episode: int, fps: float) -> pa.Table:
     missing = [c for c in CAMERAS if c not in ep.images]
     if missing:
         raise ValueError(f"episode {episode}: no images for cameras {missing}")
+    keep = ep.frames_with_images()
+    if T and (len(keep) == 0 or keep[0] != 0 or np.any(np.diff(keep) <= 0) or keep[-1] >= T):
+        raise ValueError(f"episode {episode}: image_frames must increase from 0 and stay below T={T}")
+    bad = [c for c in CAMERAS if len(ep.images[c]) != len(keep)]
+    if bad:
+        raise ValueError(f"episode {episode}: cameras {bad} do not have {len(keep)} images (one per image frame)")
     reward = np.zeros(T, np.float32)
     done = np.zeros(T, bool)
     if T:
@@ -174,7 +193,10 @@ def episode_table(ep: EpisodeData, episode: int, fps: float) -> pa.Table:
         "next.done": pa.array(done),
     }
     for cam in CAMERAS:
-        cols[cam] = pa.array([encode_png(im) for im in ep.images[cam]], pa.binary())
+        cells = [b""] * T
+        for t, im in zip(keep, ep.images[cam]):
+            cells[t] = encode_png(im)
+        cols[cam] = pa.array(cells, pa.binary())
     return pa.table(cols, schema=SCHEMA)
 
 
@@ -198,6 +220,7 @@ class DatasetWriter:
         self.tmp = Path(tempfile.mkdtemp(dir=self.root.parent, prefix=f".{self.root.name}.", suffix=".tmp"))
         self.episodes: list[dict] = []
         self.total_frames = 0
+        self.image_frames = 0
 
     def add(self, ep: EpisodeData, **summary) -> int:
         """Store an episode; `summary` (seeds, teleop stats...) goes into meta/episodes.jsonl."""
@@ -209,6 +232,7 @@ class DatasetWriter:
         self.episodes.append({"episode": index, "length": len(ep), "success": bool(ep.success),
                               "setting": ep.setting, **summary})
         self.total_frames += len(ep)
+        self.image_frames += len(ep.frames_with_images())
         return index
 
     def close(self, **extra_info) -> Path:
@@ -227,6 +251,7 @@ class DatasetWriter:
             "cameras": list(CAMERAS),
             "total_episodes": len(self.episodes),
             "total_frames": self.total_frames,
+            "image_frames": self.image_frames,
             "episodes_per_setting": counts,
             "data_path": EPISODE_FILE,
             "features": features(self.image_size),

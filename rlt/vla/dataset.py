@@ -5,6 +5,8 @@ An episode is a dict of numpy arrays
     "proprio": float32 (T, 28)
     "actions": float32 (T, 14)
     "instruction": str
+    "image_frames": int64 (K,)   optional: the frames that carry images (then images is (K, ...));
+                                 only those frames are samples (a corpus with an image stride)
 Sample i is one frame t of one episode with the chunk a_t..a_{t+H-1}; steps past the episode end
 are padded with the episode's last action and marked False in "action_mask". `collate_chunks`
 stacks samples into the batch format documented in rlt/vla/model.py.
@@ -29,8 +31,12 @@ def _check_episode(i: int, ep: dict[str, Any]) -> int:
     im, pr, ac = np.asarray(ep["images"]), np.asarray(ep["proprio"]), np.asarray(ep["actions"])
     if T == 0:
         raise ValueError(f"episode {i} is empty")
-    if im.dtype != np.uint8 or im.ndim != 5 or im.shape[:2] != (T, len(CAMERAS)) or im.shape[-1] != 3:
-        raise ValueError(f"episode {i}: images must be uint8 (T={T}, {len(CAMERAS)}, H, W, 3), got {im.dtype} {im.shape}")
+    frames = episode_image_frames(ep)
+    if len(frames) == 0 or np.any(np.diff(frames) <= 0) or frames[0] < 0 or frames[-1] >= T:
+        raise ValueError(f"episode {i}: image_frames must be increasing frame indices in [0, {T})")
+    K = len(frames)
+    if im.dtype != np.uint8 or im.ndim != 5 or im.shape[:2] != (K, len(CAMERAS)) or im.shape[-1] != 3:
+        raise ValueError(f"episode {i}: images must be uint8 ({K}, {len(CAMERAS)}, H, W, 3), got {im.dtype} {im.shape}")
     if pr.shape != (T, PROPRIO_DIM):
         raise ValueError(f"episode {i}: proprio must be (T={T}, {PROPRIO_DIM}), got {pr.shape}")
     if ac.shape != (T, ACTION_DIM):
@@ -40,22 +46,32 @@ def _check_episode(i: int, ep: dict[str, Any]) -> int:
     return T
 
 
+def episode_image_frames(ep: dict[str, Any]) -> np.ndarray:
+    """The frame indices of an episode that carry images (all frames unless "image_frames" says)."""
+    if "image_frames" in ep:
+        return np.asarray(ep["image_frames"], dtype=np.int64)
+    return np.arange(len(ep["actions"]), dtype=np.int64)
+
+
 class ChunkDataset(Dataset):
-    """Every frame of every episode, each with its (padded, masked) action chunk."""
+    """Every frame of every episode that has images, each with its (padded, masked) action chunk."""
 
     def __init__(self, episodes: Sequence[dict[str, Any]], chunk_size: int = 50):
         if chunk_size <= 0:
             raise ValueError(f"chunk_size must be > 0, got {chunk_size}")
         self.episodes = list(episodes)
         self.chunk_size = chunk_size
-        lengths = [_check_episode(i, ep) for i, ep in enumerate(self.episodes)]
-        self.index = np.array([(e, t) for e, T in enumerate(lengths) for t in range(T)], dtype=np.int64).reshape(-1, 2)
+        for i, ep in enumerate(self.episodes):
+            _check_episode(i, ep)
+        # (episode, frame, row of the frame's images)
+        self.index = np.array([(e, t, k) for e, ep in enumerate(self.episodes)
+                               for k, t in enumerate(episode_image_frames(ep))], dtype=np.int64).reshape(-1, 3)
 
     def __len__(self) -> int:
         return len(self.index)
 
     def __getitem__(self, i: int) -> dict[str, Any]:
-        e, t = self.index[i]
+        e, t, k = self.index[i]
         ep = self.episodes[e]
         actions = np.asarray(ep["actions"], dtype=np.float32)
         T, H = len(actions), self.chunk_size
@@ -65,7 +81,7 @@ class ChunkDataset(Dataset):
         chunk[n:] = actions[-1]  # pad with the last action (the robot holds still)
         mask = np.zeros(H, dtype=bool)
         mask[:n] = True
-        return {"images": np.asarray(ep["images"][t]), "proprio": np.asarray(ep["proprio"][t], dtype=np.float32),
+        return {"images": np.asarray(ep["images"][k]), "proprio": np.asarray(ep["proprio"][t], dtype=np.float32),
                 "instruction": ep["instruction"], "actions": chunk, "action_mask": mask}
 
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rlt.data.demos import decode_images, load_dataset, stack_vectors
+from rlt.data.demos import decode_images, image_frames, load_dataset, stack_vectors
 from rlt.vla.model import CAMERAS
 
 
@@ -18,9 +18,12 @@ def load_training_episodes(root: Path | str, settings: tuple[str, ...] = ("criti
         if meta["setting"] not in settings:
             continue
         df = ds.load_episode(int(meta["episode"]))
-        images = np.stack([decode_images(df, cam) for cam in CAMERAS], axis=1)  # (T, 3, H, W, 3)
+        images = np.stack([decode_images(df, cam) for cam in CAMERAS], axis=1)  # (K, 3, H, W, 3)
+        frames = image_frames(df)
         episodes.append({
             "images": images,
+            # frames that carry images (a corpus recorded with an image stride); every frame in demos
+            **({"image_frames": frames} if len(frames) < len(df) else {}),
             "proprio": stack_vectors(df, "proprio"),
             "actions": stack_vectors(df, "action"),
             "instruction": str(df["instruction"].iloc[0]),

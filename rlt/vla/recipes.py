@@ -1,6 +1,10 @@
 """The pretrain_vla stage's work as a library function: one generalist VLA on all tasks' demos.
 
-    pretrain_vla   all tasks' demos -> base VLA   (multi-task, language-conditioned)
+    pretrain_vla   all tasks' demos + corpus -> base VLA   (multi-task, language-conditioned)
+
+The pretraining set is every task's demos plus, with `use_corpus`, every task's pretraining corpus
+(rlt/data/corpus.py: many DART-perturbed teleop episodes, pi0.6's broad data in miniature);
+fine-tuning (rlt.rl_token.finetune) then sees one task's demos only.
 
 It writes its checkpoint atomically and returns a small report dict (losses, sizes, timings) that
 the stage saves under reports/vla/. Fine-tuning with the RL token (the finetune_vla stage) is
@@ -29,7 +33,8 @@ TASK_NAMES = ("ethernet", "charger", "screw", "zip_tie")
 class PretrainConfig:
     """`pretrain_vla` section of params.yaml."""
 
-    tasks: tuple[str, ...] = TASK_NAMES  # demos of these tasks form the multi-task pretraining set
+    tasks: tuple[str, ...] = TASK_NAMES  # demos (and corpus) of these tasks form the multi-task pretraining set
+    use_corpus: bool = True  # also train on data/corpus/<task> (generate_corpus); False: the demos alone
     model: VLAConfig = field(default_factory=VLAConfig)  # architecture (fixed for fine-tuning)
     train: TrainConfig = field(default_factory=lambda: TrainConfig(steps=1500))
     threads: int = 2  # torch CPU threads
@@ -47,18 +52,26 @@ def loss_summary(history: dict, key: str) -> dict:
     return {f"{key}_first": vals[0] if vals else None, f"{key}_final": vals[-1] if vals else None}
 
 
-def run_pretrain(cfg: PretrainConfig, demo_root: Path | str, out_path: Path | str) -> tuple[dict, dict]:
-    """Pretrain one generalist VLA on all `cfg.tasks` demos; returns (report, history)."""
+def run_pretrain(cfg: PretrainConfig, demo_root: Path | str, out_path: Path | str,
+                 corpus_root: Path | str | None = None) -> tuple[dict, dict]:
+    """Pretrain one generalist VLA on all `cfg.tasks` demos (and corpus, from `corpus_root`, if
+    `cfg.use_corpus`); returns (report, history)."""
+    if cfg.use_corpus and corpus_root is None:
+        raise ValueError("use_corpus is set but no corpus_root was given")
     torch.set_num_threads(cfg.threads)
     t0 = time.perf_counter()
     episodes = [ep for task in cfg.tasks for ep in load_training_episodes(Path(demo_root) / task)]
+    n_demo = len(episodes)
+    if cfg.use_corpus:
+        episodes += [ep for task in cfg.tasks for ep in load_training_episodes(Path(corpus_root) / task)]
     dataset = ChunkDataset(episodes, chunk_size=cfg.model.chunk_size)
     set_seed(cfg.train.seed)
     vla = VLA(cfg.model)
     t_load = time.perf_counter() - t0
     history = pretrain(vla, dataset, cfg.train)
-    h = save_vla(vla, out_path, meta={"stage": "pretrain_vla", "tasks": list(cfg.tasks)})
-    report = {"vla_hash": h, "tasks": list(cfg.tasks), "episodes": len(episodes), "frames": len(dataset),
+    h = save_vla(vla, out_path, meta={"stage": "pretrain_vla", "tasks": list(cfg.tasks), "corpus": cfg.use_corpus})
+    report = {"vla_hash": h, "tasks": list(cfg.tasks), "episodes": len(episodes), "demo_episodes": n_demo,
+              "corpus_episodes": len(episodes) - n_demo, "frames": len(dataset),
               "params": num_params(vla), "steps": cfg.train.steps, **loss_summary(history, "loss"),
               "load_seconds": round(t_load, 1), "wall_seconds": round(time.perf_counter() - t0, 1)}
     return report, history
