@@ -26,6 +26,7 @@ stages:
         - generate_demos.stats_episodes
         - generate_demos.max_attempts_factor
         - generate_demos.teleop
+        - generate_demos.label
       outs:
         - data/demos/${item}
         - reports/demos/${item}.json:
@@ -57,6 +58,7 @@ stages:
         - generate_corpus.image_stride
         - generate_corpus.dart
         - generate_corpus.teleop
+        - generate_corpus.label
       outs:
         - data/corpus/${item}
         - reports/corpus/${item}.json:

@@ -13,6 +13,10 @@ generate_demos:  # rlt.data.collect.DemosConfig
   # Overrides of rlt.envs.teleop.TeleopConfig (the operator's own defaults apply otherwise),
   # e.g. noise_std, contact_speed, probe_prob, max_probes, pause_prob.
   teleop: {}
+  # the recorded action: "intended", the operator's motion before its hand's white noise and drift
+  # (the env executes the noisy one; DART too records the supervisor's own control), or "executed",
+  # what the hand did (see docs/findings.md)
+  label: intended
 
 generate_corpus:  # rlt.data.corpus.CorpusConfig: the pretraining corpus (stands in for pi0.6's broad robot data)
   tasks: [ethernet, charger, screw, zip_tie]  # dvc.yaml foreach runs one stage per task
@@ -28,6 +32,7 @@ generate_corpus:  # rlt.data.corpus.CorpusConfig: the pretraining corpus (stands
     burst_seconds: 0.3
     contact_scale: 0.5
   teleop: {}
+  label: intended  # as generate_demos.label
   workers: 2
 
 pretrain_vla:  # rlt.vla.recipes.PretrainConfig

@@ -114,3 +114,34 @@ def test_check_names_pretraining_tasks_without_a_corpus():
     assert any("pretrain_vla.tasks" in p and "no corpus" in p for p in check_params(params))
     params["pretrain_vla"]["use_corpus"] = False
     assert check_params(params) == []
+
+
+def test_goal_offsets_are_recorded_and_learned_by_the_goal_head(tmp_path):
+    import torch
+
+    from rlt.data.demos import DatasetWriter
+    from rlt.vla.dataset import collate_chunks
+    from rlt.vla.model import VLA, VLAConfig
+    from rlt.vla.train import TrainConfig, pretrain
+
+    env = make_env("ethernet", "critical", render=False, image_size=16)
+    r = run_teleop_episode(env, None, 3, 4, record=True, image_stride=7)
+    env.close()
+    goal = r.frames.goal
+    assert goal.shape == (r.steps, 12) and np.isfinite(goal).all()
+    assert np.abs(goal[0, 6:9]).max() > 0.005  # at the reset the right hand is centimetres from its goal
+    assert np.abs(goal[:, 6:9]).max(1)[-5:].max() < np.abs(goal[0, 6:9]).max()  # and closer at the end
+    w = DatasetWriter(tmp_path / "c", "ethernet", "x", fps=50.0, image_size=16)
+    w.add(r.frames)
+    w.close()
+    (ep,) = load_training_episodes(tmp_path / "c")
+    np.testing.assert_allclose(ep["goal"], goal[ep["image_frames"]])
+    ds = ChunkDataset([ep], chunk_size=8)
+    vla = VLA(VLAConfig(image_size=16, chunk_size=8, expert_steps_per_token=4, d_model=32, n_layers=1, n_heads=2,
+                        expert_d_model=32, expert_layers=1, expert_heads=2, stem_channels=8))
+    batch = collate_chunks([ds[i] for i in range(len(ds))])
+    before = vla.goal_loss(batch).item()
+    no_goal = {**batch, "goal_mask": torch.zeros_like(batch["goal_mask"])}
+    assert vla.goal_loss(no_goal).item() == 0.0  # demos without goals add nothing
+    h = pretrain(vla, ds, TrainConfig(steps=40, batch_size=8, lr=3e-3, progress=False, log_every=10, goal_weight=1.0))
+    assert vla.goal_loss(batch).item() < 0.8 * before and h["goal_loss"][-1] > 0

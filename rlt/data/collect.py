@@ -29,6 +29,7 @@ from rlt.envs.base import CAMERAS, SETTINGS, BimanualEnv
 from rlt.envs.registry import TASKS, env_class, make_env, make_teleop
 from rlt.envs.teleop import TeleopConfig
 
+LABELS = ("intended", "executed")  # which of the operator's actions a recorded frame holds
 PURPOSES = ("stats", "demos", "corpus")  # appended only: an index seeds a stream
 
 
@@ -45,8 +46,11 @@ class DemosConfig:
     max_attempts_factor: float = 3.0  # give up after this many x the requested demo episodes
     workers: int = 2  # episode processes (rendering dominates: two cores halve the wall time)
     teleop: TeleopConfig = field(default_factory=TeleopConfig)  # overrides of the operator's defaults
+    label: str = "intended"  # recorded action: "intended" (before the hand's noise) or "executed"
 
     def __post_init__(self):
+        if self.label not in LABELS:
+            raise ValueError(f"label must be one of {list(LABELS)}, got {self.label!r}")
         unknown = [t for t in self.tasks if t not in TASKS]
         if unknown:
             raise ValueError(f"tasks: unknown task(s) {unknown}; known: {list(TASKS)}")
@@ -160,28 +164,35 @@ class Perturbation:
 
 
 def run_teleop_episode(env: BimanualEnv, teleop_config: TeleopConfig, env_seed: int, teleop_seed: int,
-                       record: bool = False, dart: DartConfig | None = None, image_stride: int = 1) -> EpisodeResult:
+                       record: bool = False, dart: DartConfig | None = None, image_stride: int = 1,
+                       label: str = "intended") -> EpisodeResult:
     """Run the scripted operator from `env.reset(seed=env_seed)` until success, failure or timeout.
 
-    With `record`, keep every frame (observation at t, the operator's action from it) and the
+    With `record`, keep every frame (observation at t, the operator's action from it and its goal
+    offsets, `Teleoperator.goal_offsets`) and the
     cameras every `image_stride`-th frame (stride 1: the env must render; above 1 it may run
     unrendered, and the cameras are rendered just at those frames). With `dart` the executed
     action is the operator's plus a perturbation (seeded from `teleop_seed`); the recorded one is
-    the operator's.
+    the operator's. `label` says which of the operator's actions is recorded: "intended", the
+    motion it means (Teleoperator.intended: before its hand's white noise and drift), or
+    "executed", what its hand did. Either way the env executes the noisy one.
     """
+    if label not in LABELS:
+        raise ValueError(f"label must be one of {LABELS}, got {label!r}")
     if image_stride < 1:
         raise ValueError(f"image_stride must be >= 1, got {image_stride}")
     obs, info = env.reset(seed=env_seed)
     tel = make_teleop(env, teleop_config, seed=teleop_seed)
     perturb = Perturbation(dart, env.dt, teleop_seed + 1) if dart is not None and dart.noise_std > 0 else None
-    proprio, actions, critical, keyframes = [], [], [], []
+    proprio, actions, critical, keyframes, goals = [], [], [], [], []
     images: dict[str, list] = {cam: [] for cam in CAMERAS}
     while True:
         action = tel.act(obs)
         if record:
             t = len(actions)
             proprio.append(obs["proprio"])
-            actions.append(action)
+            actions.append(tel.intended if label == "intended" else action)
+            goals.append(tel.goal_offsets())
             critical.append(info["critical_phase"])
             if t % image_stride == 0:
                 keyframes.append(t)
@@ -198,7 +209,8 @@ def run_teleop_episode(env: BimanualEnv, teleop_config: TeleopConfig, env_seed: 
                              proprio=np.stack(proprio), action=np.stack(actions).astype(np.float32),
                              critical=np.array(critical, bool), images={c: np.stack(v) for c, v in images.items()},
                              success=bool(info["success"]),
-                             image_frames=None if image_stride == 1 else np.array(keyframes, np.int64))
+                             image_frames=None if image_stride == 1 else np.array(keyframes, np.int64),
+                             goal=np.stack(goals).astype(np.float32))
     return EpisodeResult(task=env.task_name, setting=env.setting, env_seed=env_seed, teleop_seed=teleop_seed,
                          steps=info["step"], success=bool(info["success"]), failure=bool(info["failure"]),
                          truncated=bool(truncated), critical_steps=tel.stats.critical_steps,
@@ -212,12 +224,12 @@ _WORKER_ENVS: dict[tuple, BimanualEnv] = {}
 def _episode_job(args) -> EpisodeResult:
     """One teleop episode in a worker process (envs are built once per process and reused)."""
     task, setting, image_size, render, teleop_config, env_seed, teleop_seed, record, *extra = args
-    dart, image_stride = extra if extra else (None, 1)
+    dart, image_stride, label = extra if extra else (None, 1, "intended")
     key = (task, setting, image_size, render)
     if key not in _WORKER_ENVS:
         _WORKER_ENVS[key] = make_env(task, setting, image_size=image_size, render=render)
     return run_teleop_episode(_WORKER_ENVS[key], teleop_config, env_seed, teleop_seed, record=record,
-                              dart=dart, image_stride=image_stride)
+                              dart=dart, image_stride=image_stride, label=label)
 
 
 class EpisodeRunner:
@@ -306,7 +318,7 @@ def generate_demos(task: str, config: DemosConfig, out_dir: Path | str,
             for i in range(0, len(seeds), config.workers):
                 if saved >= want:
                     break
-                batch = [(task, setting, config.image_size, True, config.teleop, e, t, True)
+                batch = [(task, setting, config.image_size, True, config.teleop, e, t, True, None, 1, config.label)
                          for e, t in seeds[i:i + config.workers]]
                 for r in runner.run(batch):
                     if saved >= want:
@@ -325,7 +337,7 @@ def generate_demos(task: str, config: DemosConfig, out_dir: Path | str,
                  "demo_frames": frames, "demo_success_rate": round(saved / attempts, 4) if attempts else None})
         report["demo_episodes"] = len(writer.episodes)
         report["demo_frames"] = writer.total_frames
-        writer.close(seed=config.seed, teleop=to_dict(config.teleop),
+        writer.close(seed=config.seed, teleop=to_dict(config.teleop), label=config.label,
                      discarded_episodes={s: report["settings"][s]["demos_discarded"] for s in SETTINGS})
     except BaseException:
         if writer is not None:

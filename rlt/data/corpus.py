@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Callable
 
 from rlt.config import to_dict
-from rlt.data.collect import DartConfig, EpisodeResult, EpisodeRunner, episode_seeds
+from rlt.data.collect import LABELS, DartConfig, EpisodeResult, EpisodeRunner, episode_seeds
 from rlt.data.demos import DatasetWriter
 from rlt.envs.base import SETTINGS
 from rlt.envs.registry import TASKS, env_class
@@ -43,9 +43,12 @@ class CorpusConfig:
     image_stride: int = 2  # cameras on every this-many-th frame
     dart: DartConfig = field(default_factory=lambda: DartConfig(noise_std=0.3))
     teleop: TeleopConfig = field(default_factory=TeleopConfig)  # the same operator as the demos
+    label: str = "intended"  # recorded action: "intended" (before the hand's noise) or "executed"
     workers: int = 2  # outputs are identical for any value
 
     def __post_init__(self):
+        if self.label not in LABELS:
+            raise ValueError(f"label must be one of {list(LABELS)}, got {self.label!r}")
         unknown = [t for t in self.tasks if t not in TASKS]
         if unknown:
             raise ValueError(f"tasks: unknown task(s) {unknown}; known: {list(TASKS)}")
@@ -79,7 +82,7 @@ def generate_corpus(task: str, config: CorpusConfig, out_dir: Path | str,
         for setting in SETTINGS:
             seeds = episode_seeds(config.seed, task, setting, "corpus", config.episodes(setting))
             jobs = [(task, setting, config.image_size, render, config.teleop, e, t, True, config.dart,
-                     config.image_stride) for e, t in seeds]
+                     config.image_stride, config.label) for e, t in seeds]
             results = []
             for i in range(0, len(jobs), 8 * config.workers):  # batches, so progress moves
                 for r in runner.run(jobs[i:i + 8 * config.workers]):
@@ -97,7 +100,7 @@ def generate_corpus(task: str, config: CorpusConfig, out_dir: Path | str,
         report["frames"] = writer.total_frames
         report["image_frames"] = writer.image_frames
         writer.close(seed=config.seed, kind="corpus", image_stride=config.image_stride,
-                     dart=to_dict(config.dart), teleop=to_dict(config.teleop))
+                     dart=to_dict(config.dart), teleop=to_dict(config.teleop), label=config.label)
     except BaseException:
         writer.abort()
         raise

@@ -8,7 +8,8 @@
 A frame row holds the observation at step t and the action taken from it:
 episode, frame, timestamp, task, instruction, setting, proprio (28 float32), action (14 float32),
 phase ("pre_critical" / "critical", the latched critical-phase flag of the observation),
-episode_success, next.reward, next.done, and one PNG-encoded binary column per camera.
+episode_success, next.reward, next.done, one PNG-encoded binary column per camera and, optionally,
+goal (12 float32: where the operator wants each hand, `Teleoperator.goal_offsets`).
 PNG keeps 64x64 renders exact (lossless) and ~5x smaller than raw pixels. A dataset may keep
 images on a subset of frames only (the pretraining corpus renders every `image_stride`-th frame:
 rendering is most of an episode's cost): the other frames' image cells are empty bytes, frame 0
@@ -61,6 +62,7 @@ SCHEMA = pa.schema(
     ]
 )
 VECTOR_DIMS = {"proprio": PROPRIO_DIM, "action": ACTION_DIM}
+GOAL_DIM = 12  # optional "goal" column: per arm, the operator's commanded pose offset (3 + 3)
 
 
 class DemoFormatError(ValueError):
@@ -80,6 +82,7 @@ class EpisodeData:
     images: dict[str, np.ndarray]  # camera -> (K, H, W, 3) uint8: the frames in `image_frames`
     success: bool
     image_frames: np.ndarray | None = None  # (K,) increasing frame indices with images, from 0; None = all T
+    goal: np.ndarray | None = None  # (T, 12) float32: the operator's goal offsets (Teleoperator.goal_offsets)
 
     def __len__(self) -> int:
         return len(self.action)
@@ -197,7 +200,13 @@ def episode_table(ep: EpisodeData, episode: int, fps: float) -> pa.Table:
         for t, im in zip(keep, ep.images[cam]):
             cells[t] = encode_png(im)
         cols[cam] = pa.array(cells, pa.binary())
-    return pa.table(cols, schema=SCHEMA)
+    schema = SCHEMA
+    if ep.goal is not None:  # optional column: datasets recorded before it have none
+        if np.shape(ep.goal) != (T, GOAL_DIM):
+            raise ValueError(f"episode {episode}: goal must be (T={T}, {GOAL_DIM}), got {np.shape(ep.goal)}")
+        cols["goal"] = pa.array(list(np.asarray(ep.goal, np.float32)), pa.list_(pa.float32()))
+        schema = SCHEMA.append(pa.field("goal", pa.list_(pa.float32())))
+    return pa.table(cols, schema=schema)
 
 
 def write_episode(path: Path | str, ep: EpisodeData, episode: int, fps: float) -> None:

@@ -112,6 +112,7 @@ class Teleoperator:
         if critical:
             self.stats.critical_steps += 1
         cmds = self.arm_commands(env)
+        self.commands = cmds
         action = np.zeros(2 * ARM_ACTION_DIM)
         contact = any(c.contact for c in cmds.values())
         # Probing: at the contact point, sometimes back off along the approach and retry.
@@ -148,7 +149,25 @@ class Teleoperator:
             noise *= cfg.contact_noise
         for i in range(len(HAND_SIDES)):
             noise[i * ARM_ACTION_DIM + 6] = 0.0
+        self.intended = np.clip(action, -1.0, 1.0).astype(np.float32)  # the motion before the hand's noise
         return np.clip(action + noise, -1.0, 1.0).astype(np.float32)
+
+    def goal_offsets(self) -> np.ndarray:
+        """(12,) float32: per arm (left, right), the operator's last commanded pose relative to the
+        drive target: position offset (m, world frame) and rotation error (axis-angle, rad); zero
+        where the command holds. It says where the operator wants each hand, the geometry its
+        action is the speed-limited servo toward (the VLA's auxiliary pretraining target)."""
+        out = np.zeros(2 * 6, np.float32)
+        for i, side in enumerate(HAND_SIDES):
+            cmd = getattr(self, "commands", {}).get(side)
+            if cmd is None:
+                continue
+            pos, quat = self.env.target_pose(side)
+            if cmd.pos is not None:
+                out[6 * i : 6 * i + 3] = np.asarray(cmd.pos) - pos
+            if cmd.quat is not None:
+                out[6 * i + 3 : 6 * i + 6] = rotation_error(quat, cmd.quat)
+        return out
 
     def _servo(self, env: BimanualEnv, side: str, cmd: ArmCommand, critical: bool) -> np.ndarray:
         """Proportional servo to the commanded pose with a speed limit, in normalized units.

@@ -7,6 +7,9 @@ An episode is a dict of numpy arrays
     "instruction": str
     "image_frames": int64 (K,)   optional: the frames that carry images (then images is (K, ...));
                                  only those frames are samples (a corpus with an image stride)
+    "goal":    float32 (K, 12)   optional: the operator's goal offsets at those frames (the
+                                 auxiliary pretraining target); samples without it get zeros
+                                 and goal_mask False
 Sample i is one frame t of one episode with the chunk a_t..a_{t+H-1}; steps past the episode end
 are padded with the episode's last action and marked False in "action_mask". `collate_chunks`
 stacks samples into the batch format documented in rlt/vla/model.py.
@@ -20,7 +23,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from rlt.vla.model import ACTION_DIM, CAMERAS, PROPRIO_DIM
+from rlt.vla.model import ACTION_DIM, CAMERAS, GOAL_DIM, PROPRIO_DIM
 
 
 def _check_episode(i: int, ep: dict[str, Any]) -> int:
@@ -81,8 +84,11 @@ class ChunkDataset(Dataset):
         chunk[n:] = actions[-1]  # pad with the last action (the robot holds still)
         mask = np.zeros(H, dtype=bool)
         mask[:n] = True
+        goal = ep.get("goal")
         return {"images": np.asarray(ep["images"][k]), "proprio": np.asarray(ep["proprio"][t], dtype=np.float32),
-                "instruction": ep["instruction"], "actions": chunk, "action_mask": mask}
+                "instruction": ep["instruction"], "actions": chunk, "action_mask": mask,
+                "goal": np.zeros(GOAL_DIM, np.float32) if goal is None else np.asarray(goal[k], dtype=np.float32),
+                "goal_mask": goal is not None}
 
 
 def collate_chunks(samples: list[dict[str, Any]]) -> dict[str, Any]:
@@ -93,6 +99,8 @@ def collate_chunks(samples: list[dict[str, Any]]) -> dict[str, Any]:
         "instruction": [s["instruction"] for s in samples],
         "actions": torch.from_numpy(np.stack([s["actions"] for s in samples])),
         "action_mask": torch.from_numpy(np.stack([s["action_mask"] for s in samples])),
+        "goal": torch.from_numpy(np.stack([s["goal"] for s in samples])),
+        "goal_mask": torch.tensor([bool(s["goal_mask"]) for s in samples]),
     }
 
 

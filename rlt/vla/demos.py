@@ -24,6 +24,8 @@ def load_training_episodes(root: Path | str, settings: tuple[str, ...] = ("criti
             "images": images,
             # frames that carry images (a corpus recorded with an image stride); every frame in demos
             **({"image_frames": frames} if len(frames) < len(df) else {}),
+            # the operator's goal offsets at the frames with images (the auxiliary pretraining target)
+            **({"goal": stack_vectors(df, "goal")[frames]} if "goal" in df.columns else {}),
             "proprio": stack_vectors(df, "proprio"),
             "actions": stack_vectors(df, "action"),
             "instruction": str(df["instruction"].iloc[0]),

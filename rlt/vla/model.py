@@ -48,6 +48,11 @@ from rlt.utils import config_from_dict, default_device
 CAMERAS = ("base", "left_wrist", "right_wrist")
 ACTION_DIM = 14
 PROPRIO_DIM = 28
+GOAL_DIM = 12  # the auxiliary pretraining target: per arm, the operator's commanded pose offset (3 + 3)
+# Goal offsets in training units: positions in cm, rotations in 0.1 rad, clipped: far goals saturate
+# (the head must be exact near contact, not about a part 20 cm away).
+GOAL_SCALE = (100.0,) * 3 + (10.0,) * 3
+GOAL_CLIP = 5.0
 MIN_STD = 1e-2  # floor for normalization std: constant dims (e.g. a fixed quaternion) must not blow up
 
 
@@ -282,6 +287,11 @@ class VLA(nn.Module):
         self.config = config
         self.backbone = Backbone(config)
         self.expert = ActionExpert(config)
+        # Auxiliary head (pretraining only; never used to act): the operator's goal offsets from the
+        # mean of z. Its loss makes the backbone encode where the part is relative to its target,
+        # which flow matching on noisy 50-step chunks alone did not (issue 18, docs/findings.md).
+        self.goal_head = nn.Sequential(nn.Linear(config.d_model, 256), nn.GELU(), nn.Linear(256, GOAL_DIM))
+        self.register_buffer("goal_scale", torch.tensor(GOAL_SCALE * 2))
         # Normalization stats: buffers, so they are saved with the weights and hashed with them.
         self.register_buffer("proprio_mean", torch.zeros(config.proprio_dim))
         self.register_buffer("proprio_std", torch.ones(config.proprio_dim))
@@ -395,6 +405,19 @@ class VLA(nn.Module):
         x_t = tt * noise + (1 - tt) * a
         v = self.expert(x_t, t, memory)
         err = ((v - (noise - a)) ** 2).mean(-1)  # (B, H)
+        return (err * mask).sum() / mask.sum().clamp_min(1.0)
+
+    def goal_loss(self, batch, z: torch.Tensor | None = None) -> torch.Tensor:
+        """Huber loss of the goal head against the operator's goal offsets (batch "goal", scaled by
+        GOAL_SCALE and clipped to GOAL_CLIP), over the samples whose goal_mask is True (0 if none)."""
+        if z is None:
+            z = self.embed(batch)
+        valid = self._valid(batch).float()[..., None]
+        pooled = (z * valid).sum(1) / valid.sum(1).clamp_min(1.0)
+        target = (torch.as_tensor(batch["goal"], dtype=torch.float32, device=self.device) * self.goal_scale)
+        target = target.clamp(-GOAL_CLIP, GOAL_CLIP)
+        mask = torch.as_tensor(batch["goal_mask"], device=self.device).float()
+        err = F.smooth_l1_loss(self.goal_head(pooled), target, reduction="none").mean(-1)
         return (err * mask).sum() / mask.sum().clamp_min(1.0)
 
     @torch.no_grad()

@@ -44,6 +44,9 @@ class TrainConfig:
     # as costly per frame as the backbone, and its loss never reaches the VLA
     rl_token_batch_size: int = 0
     flow_samples: int = 1  # (noise, t) draws per frame per backbone pass (see VLA.vla_loss)
+    # pretrain only: weight of the auxiliary goal loss (VLA.goal_loss) beside L_vla; 0 = off. The
+    # fine-tune never uses it (Alg. 1 is L_ro + alpha * L_vla).
+    goal_weight: float = 0.0
     seed: int = 0  # seeds data order and all training noise
     log_every: int = 50  # history row every this many steps (and at the last step)
     progress: bool = True  # show a tqdm progress bar
@@ -63,7 +66,7 @@ class TrainConfig:
         if not (isinstance(self.rl_token_batch_size, int) and 0 <= self.rl_token_batch_size <= self.batch_size):
             raise ValueError(f"TrainConfig.rl_token_batch_size must be an int in [0, batch_size={self.batch_size}], "
                              f"got {self.rl_token_batch_size!r}")
-        for name in ("weight_decay", "grad_clip", "alpha"):
+        for name in ("weight_decay", "grad_clip", "alpha", "goal_weight"):
             if getattr(self, name) < 0:
                 raise ValueError(f"TrainConfig.{name} must be >= 0, got {getattr(self, name)!r}")
         if not isinstance(self.seed, int):
@@ -153,24 +156,28 @@ def pretrain(vla: VLA, dataset: ChunkDataset, cfg: TrainConfig, fit_normalizatio
     """Train the VLA on L_vla (flow matching) over `dataset` (all tasks' demos, language-conditioned).
 
     `fit_normalization` sets the VLA's proprio/action statistics from the dataset first.
-    Returns history {"step", "lr", "loss", "grad_norm"} (means over each logging window).
+    With `cfg.goal_weight` > 0 the goal head learns the operator's goal offsets too (VLA.goal_loss).
+    Returns history {"step", "lr", "loss", "goal_loss", "grad_norm"} (means over each logging window).
     """
     set_seed(cfg.seed)
     if fit_normalization:
         vla.set_normalization(**normalization_stats(dataset.episodes))
     vla.train()
     opt = torch.optim.AdamW(param_groups(vla, cfg.lr, cfg.weight_decay), lr=cfg.lr)
-    log = HistoryLogger(cfg, ("loss", "grad_norm"))
+    log = HistoryLogger(cfg, ("loss", "goal_loss", "grad_norm"))
     bar = tqdm(range(cfg.steps), desc="pretrain VLA", disable=not cfg.progress)
     stream = batches(dataset, cfg, vla.device)
     for step in bar:
         f = lr_factor(step, cfg)
         for g in opt.param_groups:
             g["lr"] = g["peak_lr"] * f
-        loss = vla.vla_loss(next(stream)[1], flow_samples=cfg.flow_samples)
+        batch = next(stream)[1]
+        z = vla.embed(batch)
+        loss = vla.vla_loss(batch, z=z, flow_samples=cfg.flow_samples)
+        goal = vla.goal_loss(batch, z=z) if cfg.goal_weight > 0 else torch.zeros(())
         opt.zero_grad(set_to_none=True)
-        loss.backward()
+        (loss + cfg.goal_weight * goal).backward()
         gn = clip_grad(vla, cfg.grad_clip)
         opt.step()
-        log.add(step, cfg.lr * f, bar, loss=loss.item(), grad_norm=gn)
+        log.add(step, cfg.lr * f, bar, loss=loss.item(), goal_loss=goal.item(), grad_norm=gn)
     return log.history
