@@ -13,17 +13,20 @@ generate_demos:  # rlt.data.collect.DemosConfig
   # Overrides of rlt.envs.teleop.TeleopConfig (the operator's own defaults apply otherwise),
   # e.g. noise_std, contact_speed, probe_prob, max_probes, pause_prob.
   teleop: {}
-  # the recorded action: "intended", the operator's motion before its hand's white noise and drift
-  # (the env executes the noisy one; DART too records the supervisor's own control), or "executed",
-  # what the hand did (see docs/findings.md)
-  label: intended
+  # the recorded action: "executed", what the operator's hand did, or "intended", its motion before
+  # the hand's white noise and drift (the env executes the noisy one either way; DART records the
+  # supervisor's own control). "intended" did not help the base (docs/findings.md, 2026-12-18).
+  label: executed
 
+# Off by default (0 episodes, pretrain_vla.use_corpus: false): on Ethernet a 200-episode DART corpus,
+# with or without the goal head, left the base at 0/20 (docs/findings.md, 2026-12-18). The `corpus`
+# profile turns it on: dvc exp run $(python -m rlt.profiles corpus)
 generate_corpus:  # rlt.data.corpus.CorpusConfig: the pretraining corpus (stands in for pi0.6's broad robot data)
   tasks: [ethernet, charger, screw, zip_tie]  # dvc.yaml foreach runs one stage per task
   seed: 0  # its own seed stream ("corpus"): never the demos' or the statistics' episodes
   image_size: 64
-  episodes_critical: 200  # per task; every episode is kept (the operator's action labels each state)
-  episodes_full: 50
+  episodes_critical: 0  # per task (corpus profile: 200); every episode is kept (the operator labels each state)
+  episodes_full: 0  # corpus profile: 50
   image_stride: 2  # cameras on every 2nd frame (rendering is most of an episode's cost)
   dart:  # rlt.data.collect.DartConfig: bursts of drift on the executed action; the operator's is recorded
     noise_std: 0.3
@@ -32,11 +35,12 @@ generate_corpus:  # rlt.data.corpus.CorpusConfig: the pretraining corpus (stands
     burst_seconds: 0.3
     contact_scale: 0.5
   teleop: {}
-  label: intended  # as generate_demos.label
+  label: executed  # as generate_demos.label
   workers: 2
 
 pretrain_vla:  # rlt.vla.recipes.PretrainConfig
   tasks: [ethernet, charger, screw, zip_tie]  # multi-task, language-conditioned generalist
+  use_corpus: false  # also train on data/corpus/<task> (the corpus profile)
   model: {}  # rlt.vla.model.VLAConfig overrides (defaults: d=128, 4 layers, 64x64, H=50, 10 flow steps)
   train:  # rlt.vla.train.TrainConfig
     steps: 1500
@@ -45,6 +49,7 @@ pretrain_vla:  # rlt.vla.recipes.PretrainConfig
     seed: 0
     log_every: 50
     progress: true
+    goal_weight: 0.0  # auxiliary goal-offset loss (VLA.goal_loss); the corpus profile: 1.0
   threads: 1  # one thread: with a second busy process, 2 OpenMP threads ran 30x slower (spin-waits)
 
 finetune_vla:  # rlt.rl_token.finetune.FinetuneConfig (per task; Alg. 1 lines 1-3)

@@ -109,6 +109,7 @@ def test_generate_corpus_stage_and_pretraining_reads_it(tmp_path):
 
 def test_check_names_pretraining_tasks_without_a_corpus():
     params = yaml.safe_load((ROOT / "params.yaml").read_text())
+    params["pretrain_vla"]["use_corpus"] = True
     assert check_params(params) == []
     params["generate_corpus"]["tasks"] = ["ethernet"]
     assert any("pretrain_vla.tasks" in p and "no corpus" in p for p in check_params(params))

@@ -33,6 +33,22 @@ LABELS = ("intended", "executed")  # which of the operator's actions a recorded 
 PURPOSES = ("stats", "demos", "corpus")  # appended only: an index seeds a stream
 
 
+def check_recording_config(cfg, counts: tuple[str, ...]) -> None:
+    """The checks DemosConfig and the corpus' CorpusConfig share (label, tasks, counts, workers, size)."""
+    if cfg.label not in LABELS:
+        raise ValueError(f"label must be one of {list(LABELS)}, got {cfg.label!r}")
+    unknown = [t for t in cfg.tasks if t not in TASKS]
+    if unknown:
+        raise ValueError(f"tasks: unknown task(s) {unknown}; known: {list(TASKS)}")
+    for k in counts:
+        if getattr(cfg, k) < 0:
+            raise ValueError(f"{k} must be >= 0, got {getattr(cfg, k)}")
+    if cfg.workers < 1:
+        raise ValueError(f"workers must be >= 1, got {cfg.workers}")
+    if not 16 <= cfg.image_size <= 512:
+        raise ValueError(f"image_size must be in [16, 512], got {cfg.image_size}")
+
+
 @dataclass(frozen=True)
 class DemosConfig:
     """`generate_demos` section of params.yaml."""
@@ -49,20 +65,9 @@ class DemosConfig:
     label: str = "intended"  # recorded action: "intended" (before the hand's noise) or "executed"
 
     def __post_init__(self):
-        if self.label not in LABELS:
-            raise ValueError(f"label must be one of {list(LABELS)}, got {self.label!r}")
-        unknown = [t for t in self.tasks if t not in TASKS]
-        if unknown:
-            raise ValueError(f"tasks: unknown task(s) {unknown}; known: {list(TASKS)}")
-        for k in ("episodes_critical", "episodes_full", "stats_episodes"):
-            if getattr(self, k) < 0:
-                raise ValueError(f"{k} must be >= 0, got {getattr(self, k)}")
-        if self.workers < 1:
-            raise ValueError(f"workers must be >= 1, got {self.workers}")
+        check_recording_config(self, ("episodes_critical", "episodes_full", "stats_episodes"))
         if self.max_attempts_factor < 1.0:
             raise ValueError(f"max_attempts_factor must be >= 1, got {self.max_attempts_factor}")
-        if not 16 <= self.image_size <= 512:
-            raise ValueError(f"image_size must be in [16, 512], got {self.image_size}")
 
     def demo_episodes(self, setting: str) -> int:
         return self.episodes_critical if setting == "critical" else self.episodes_full

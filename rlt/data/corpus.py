@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Callable
 
 from rlt.config import to_dict
-from rlt.data.collect import LABELS, DartConfig, EpisodeResult, EpisodeRunner, episode_seeds
+from rlt.data.collect import DartConfig, EpisodeResult, EpisodeRunner, check_recording_config, episode_seeds
 from rlt.data.demos import DatasetWriter
 from rlt.envs.base import SETTINGS
 from rlt.envs.registry import TASKS, env_class
@@ -47,20 +47,9 @@ class CorpusConfig:
     workers: int = 2  # outputs are identical for any value
 
     def __post_init__(self):
-        if self.label not in LABELS:
-            raise ValueError(f"label must be one of {list(LABELS)}, got {self.label!r}")
-        unknown = [t for t in self.tasks if t not in TASKS]
-        if unknown:
-            raise ValueError(f"tasks: unknown task(s) {unknown}; known: {list(TASKS)}")
-        for k in ("episodes_critical", "episodes_full"):
-            if getattr(self, k) < 0:
-                raise ValueError(f"{k} must be >= 0, got {getattr(self, k)}")
+        check_recording_config(self, ("episodes_critical", "episodes_full"))
         if self.image_stride < 1:
             raise ValueError(f"image_stride must be >= 1, got {self.image_stride}")
-        if self.workers < 1:
-            raise ValueError(f"workers must be >= 1, got {self.workers}")
-        if not 16 <= self.image_size <= 512:
-            raise ValueError(f"image_size must be in [16, 512], got {self.image_size}")
 
     def episodes(self, setting: str) -> int:
         return self.episodes_critical if setting == "critical" else self.episodes_full
