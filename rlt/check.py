@@ -99,7 +99,7 @@ def check_params(params: dict, where: str = "params.yaml") -> list[str]:
         if not any(f"{section}: {leaf}:" in q or f"{key}:" in q for q in problems):
             problems += task_problems(params, where, [key])
     pre = params.get("pretrain_vla") or {}
-    if pre.get("use_corpus", True):
+    if pre.get("use_corpus", False):
         from rlt.vla.recipes import TASK_NAMES
 
         corpus = set(_get(params, "generate_corpus.tasks") or TASK_NAMES)

@@ -34,7 +34,7 @@ class PretrainConfig:
     """`pretrain_vla` section of params.yaml."""
 
     tasks: tuple[str, ...] = TASK_NAMES  # demos (and corpus) of these tasks form the multi-task pretraining set
-    use_corpus: bool = True  # also train on data/corpus/<task> (generate_corpus); False: the demos alone
+    use_corpus: bool = False  # also train on data/corpus/<task> (generate_corpus); False: the demos alone
     model: VLAConfig = field(default_factory=VLAConfig)  # architecture (fixed for fine-tuning)
     train: TrainConfig = field(default_factory=lambda: TrainConfig(steps=1500))
     threads: int = 2  # torch CPU threads
