@@ -146,3 +146,27 @@ def test_goal_offsets_are_recorded_and_learned_by_the_goal_head(tmp_path):
     assert vla.goal_loss(no_goal).item() == 0.0  # demos without goals add nothing
     h = pretrain(vla, ds, TrainConfig(steps=40, batch_size=8, lr=3e-3, progress=False, log_every=10, goal_weight=1.0))
     assert vla.goal_loss(batch).item() < 0.8 * before and h["goal_loss"][-1] > 0
+
+
+def test_a_vla_saved_without_the_goal_head_still_loads(tmp_path):
+    import torch
+
+    from rlt.vla.checkpoint import load_vla, save_vla
+    from rlt.vla.model import VLA, VLAConfig
+
+    vla = VLA(VLAConfig(image_size=16, d_model=32, n_layers=1, n_heads=2, expert_d_model=32, expert_layers=1,
+                        expert_heads=2, stem_channels=8))
+    save_vla(vla, tmp_path / "v.pt")
+    ckpt = torch.load(tmp_path / "v.pt", weights_only=True)
+    from rlt.utils import state_dict_hash
+
+    ckpt["state_dict"] = {k: v for k, v in ckpt["state_dict"].items() if not k.startswith("goal_") and k != "goal_scale"}
+    ckpt["hash"] = state_dict_hash(ckpt["state_dict"])
+    torch.save(ckpt, tmp_path / "old.pt")
+    old = load_vla(tmp_path / "old.pt")  # a checkpoint from before the goal head
+    assert torch.equal(old.expert.out.weight, vla.expert.out.weight)
+    ckpt["state_dict"] = {k: v for k, v in ckpt["state_dict"].items() if not k.startswith("expert.out")}
+    ckpt["hash"] = state_dict_hash(ckpt["state_dict"])
+    torch.save(ckpt, tmp_path / "bad.pt")
+    with pytest.raises(RuntimeError, match="expert.out"):
+        load_vla(tmp_path / "bad.pt")
