@@ -170,3 +170,17 @@ def test_a_vla_saved_without_the_goal_head_still_loads(tmp_path):
     torch.save(ckpt, tmp_path / "bad.pt")
     with pytest.raises(RuntimeError, match="expert.out"):
         load_vla(tmp_path / "bad.pt")
+
+
+def test_intended_labels_change_the_record_not_the_episode():
+    env = make_env("ethernet", "critical", render=False, image_size=16)
+    executed = run_teleop_episode(env, None, 8, 9, record=True, image_stride=50)
+    intended = run_teleop_episode(env, None, 8, 9, record=True, image_stride=50, label="intended")
+    env.close()
+    np.testing.assert_array_equal(executed.frames.proprio, intended.frames.proprio)  # the same motion
+    motion = [i for i in range(14) if i not in (6, 13)]
+    diff = executed.frames.action[:, motion] - intended.frames.action[:, motion]
+    assert 0.005 < diff.std() < 0.1  # the hand's white noise and drift, which intended leaves out
+    np.testing.assert_array_equal(executed.frames.action[:, [6, 13]], intended.frames.action[:, [6, 13]])
+    with pytest.raises(ValueError, match="label must be one of"):
+        run_teleop_episode(make_env("ethernet", "critical", render=False, image_size=16), None, 8, 9, label="clean")

@@ -62,7 +62,7 @@ class DemosConfig:
     max_attempts_factor: float = 3.0  # give up after this many x the requested demo episodes
     workers: int = 2  # episode processes (rendering dominates: two cores halve the wall time)
     teleop: TeleopConfig = field(default_factory=TeleopConfig)  # overrides of the operator's defaults
-    label: str = "intended"  # recorded action: "intended" (before the hand's noise) or "executed"
+    label: str = "executed"  # recorded action: "executed" (what the hand did) or "intended" (before its noise)
 
     def __post_init__(self):
         check_recording_config(self, ("episodes_critical", "episodes_full", "stats_episodes"))
@@ -170,7 +170,7 @@ class Perturbation:
 
 def run_teleop_episode(env: BimanualEnv, teleop_config: TeleopConfig, env_seed: int, teleop_seed: int,
                        record: bool = False, dart: DartConfig | None = None, image_stride: int = 1,
-                       label: str = "intended") -> EpisodeResult:
+                       label: str = "executed") -> EpisodeResult:
     """Run the scripted operator from `env.reset(seed=env_seed)` until success, failure or timeout.
 
     With `record`, keep every frame (observation at t, the operator's action from it and its goal
@@ -229,7 +229,7 @@ _WORKER_ENVS: dict[tuple, BimanualEnv] = {}
 def _episode_job(args) -> EpisodeResult:
     """One teleop episode in a worker process (envs are built once per process and reused)."""
     task, setting, image_size, render, teleop_config, env_seed, teleop_seed, record, *extra = args
-    dart, image_stride, label = extra if extra else (None, 1, "intended")
+    dart, image_stride, label = extra if extra else (None, 1, "executed")
     key = (task, setting, image_size, render)
     if key not in _WORKER_ENVS:
         _WORKER_ENVS[key] = make_env(task, setting, image_size=image_size, render=render)

@@ -43,7 +43,7 @@ class CorpusConfig:
     image_stride: int = 2  # cameras on every this-many-th frame
     dart: DartConfig = field(default_factory=lambda: DartConfig(noise_std=0.3))
     teleop: TeleopConfig = field(default_factory=TeleopConfig)  # the same operator as the demos
-    label: str = "intended"  # recorded action: "intended" (before the hand's noise) or "executed"
+    label: str = "executed"  # recorded action: "executed" (what the hand did) or "intended" (before its noise)
     workers: int = 2  # outputs are identical for any value
 
     def __post_init__(self):

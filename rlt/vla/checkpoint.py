@@ -50,7 +50,11 @@ def load_vla(path: str | os.PathLike, device: str | torch.device | None = None) 
     """Load a VLA saved by `save_vla`; `vla.checkpoint_hash` holds its content hash."""
     ckpt = read_checkpoint(path, "vla")
     vla = VLA(VLAConfig.from_dict(ckpt["config"]))
-    vla.load_state_dict(ckpt["state_dict"], strict=True)
+    # The goal head (pretraining only, never used to act) came after the first checkpoints: one
+    # saved without it loads with a fresh head; any other missing or extra key is an error.
+    missing, unexpected = vla.load_state_dict(ckpt["state_dict"], strict=False)
+    if unexpected or any(not (k.startswith("goal_head.") or k == "goal_scale") for k in missing):
+        raise RuntimeError(f"{path}: state dict does not match the VLA: missing {missing}, unexpected {unexpected}")
     vla.checkpoint_hash = ckpt["hash"]
     vla.checkpoint_meta = ckpt["meta"]
     return vla.to(device or default_device())
