@@ -91,6 +91,8 @@ class Teleoperator:
         self.retreat_left = 0  # steps left in the current retreat
         self.retreat_dir: dict[str, np.ndarray] = {}
         self._probe_armed = True  # one probe decision per approach
+        self.commands: dict[str, ArmCommand] = {}  # the last arm commands (goal_offsets reads them)
+        self.intended = np.zeros(2 * ARM_ACTION_DIM, np.float32)
         self.task_reset()
 
     def task_reset(self) -> None:
@@ -159,7 +161,7 @@ class Teleoperator:
         action is the speed-limited servo toward (the VLA's auxiliary pretraining target)."""
         out = np.zeros(2 * 6, np.float32)
         for i, side in enumerate(HAND_SIDES):
-            cmd = getattr(self, "commands", {}).get(side)
+            cmd = self.commands.get(side)
             if cmd is None:
                 continue
             pos, quat = self.env.target_pose(side)

@@ -288,8 +288,8 @@ class VLA(nn.Module):
         self.backbone = Backbone(config)
         self.expert = ActionExpert(config)
         # Auxiliary head (pretraining only; never used to act): the operator's goal offsets from the
-        # mean of z. Its loss makes the backbone encode where the part is relative to its target,
-        # which flow matching on noisy 50-step chunks alone did not (issue 18, docs/findings.md).
+        # mean of z, so the backbone is pushed to encode where each hand should go. On its own it did
+        # not make the base succeed on Ethernet (docs/findings.md, issue 18); off unless goal_weight > 0.
         self.goal_head = nn.Sequential(nn.Linear(config.d_model, 256), nn.GELU(), nn.Linear(256, GOAL_DIM))
         self.register_buffer("goal_scale", torch.tensor(GOAL_SCALE * 2))
         # Normalization stats: buffers, so they are saved with the weights and hashed with them.
