@@ -13,9 +13,9 @@ import sys
 from pathlib import Path
 
 import click
+from _common import load_params, write_json
 from tqdm import tqdm
 
-from _common import load_params, write_json
 from rlt.data.corpus import CorpusConfig, generate_corpus
 from rlt.envs.base import SETTINGS
 from rlt.envs.registry import TASKS, env_class

@@ -159,7 +159,7 @@ class Perturbation:
     def __call__(self, critical: bool) -> np.ndarray:
         cfg, d = self.cfg, self.decay
         if self.left == 0 and self.rng.random() < cfg.burst_rate * self.dt:
-            self.left = max(1, int(round(cfg.burst_seconds / self.dt)))
+            self.left = max(1, round(cfg.burst_seconds / self.dt))
             self.state = self.rng.standard_normal(14)
         if self.left == 0:
             return np.zeros(14)
