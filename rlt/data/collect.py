@@ -228,8 +228,7 @@ _WORKER_ENVS: dict[tuple, BimanualEnv] = {}
 
 def _episode_job(args) -> EpisodeResult:
     """One teleop episode in a worker process (envs are built once per process and reused)."""
-    task, setting, image_size, render, teleop_config, env_seed, teleop_seed, record, *extra = args
-    dart, image_stride, label = extra if extra else (None, 1, "executed")
+    task, setting, image_size, render, teleop_config, env_seed, teleop_seed, record, dart, image_stride, label = args
     key = (task, setting, image_size, render)
     if key not in _WORKER_ENVS:
         _WORKER_ENVS[key] = make_env(task, setting, image_size=image_size, render=render)
@@ -301,8 +300,8 @@ def generate_demos(task: str, config: DemosConfig, out_dir: Path | str,
         for setting in SETTINGS:
             # Statistics: unrendered (~0.5 ms/step), so cheap.
             seeds = episode_seeds(config.seed, task, setting, "stats", config.stats_episodes)
-            results = runner.run([(task, setting, config.image_size, False, config.teleop, e, t, False)
-                                  for e, t in seeds])
+            results = runner.run([(task, setting, config.image_size, False, config.teleop, e, t, False, None, 1,
+                                   "executed") for e, t in seeds])
             if progress:
                 for r in results:
                     progress("stats", r)

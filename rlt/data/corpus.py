@@ -66,7 +66,8 @@ def generate_corpus(task: str, config: CorpusConfig, out_dir: Path | str,
                     "dart": to_dict(config.dart), "settings": {}}
     # Unrendered envs: the cameras are rendered only at the stored frames.
     render = config.image_stride == 1
-    runner = EpisodeRunner(config.workers)
+    # no worker processes to start for an empty corpus (the default: the corpus is off)
+    runner = EpisodeRunner(config.workers if any(config.episodes(s) for s in SETTINGS) else 1)
     try:
         for setting in SETTINGS:
             seeds = episode_seeds(config.seed, task, setting, "corpus", config.episodes(setting))

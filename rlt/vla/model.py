@@ -191,6 +191,12 @@ class Block(nn.Module):
         return x + self.mlp(self.ln2(x))
 
 
+def pool_tokens(z: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """Mean of z over its valid tokens (padded language tokens excluded): (B, M, d) -> (B, d)."""
+    w = valid.to(z.dtype)[..., None]
+    return (z * w).sum(1) / w.sum(1)
+
+
 def timestep_embedding(t: torch.Tensor, dim: int) -> torch.Tensor:
     """Sinusoidal embedding of flow time t in [0, 1] -> (B, dim)."""
     half = dim // 2
@@ -264,10 +270,8 @@ class ActionExpert(nn.Module):
     def memory(self, z: torch.Tensor, valid: torch.Tensor) -> dict:
         """Everything the expert needs from z (computed once per chunk): per-block cross-attention
         keys/values, the attention mask and the pooled global conditioning."""
-        w = valid.to(z.dtype)[..., None]
-        pooled = (z * w).sum(1) / w.sum(1)
         return {"kv": [blk.cross.kv_of(z) for blk in self.blocks], "mask": valid[:, None, None, :],
-                "cond": self.cond(pooled)}
+                "cond": self.cond(pool_tokens(z, valid))}
 
     def forward(self, x_t, t, memory):
         B = x_t.shape[0]
@@ -412,8 +416,7 @@ class VLA(nn.Module):
         GOAL_SCALE and clipped to GOAL_CLIP), over the samples whose goal_mask is True (0 if none)."""
         if z is None:
             z = self.embed(batch)
-        valid = self._valid(batch).float()[..., None]
-        pooled = (z * valid).sum(1) / valid.sum(1).clamp_min(1.0)
+        pooled = pool_tokens(z, self._valid(batch))
         target = (torch.as_tensor(batch["goal"], dtype=torch.float32, device=self.device) * self.goal_scale)
         target = target.clamp(-GOAL_CLIP, GOAL_CLIP)
         mask = torch.as_tensor(batch["goal_mask"], device=self.device).float()
