@@ -85,7 +85,8 @@ def test_dart_records_the_operator_and_off_means_identical():
     pert = run_teleop_episode(env, None, 5, 6, record=True, dart=DartConfig(noise_std=0.5, burst_rate=5.0))
     n = min(len(pert.frames.proprio), len(plain.frames.proprio))
     assert not np.allclose(pert.frames.proprio[:n], plain.frames.proprio[:n])  # the executed path moved
-    assert np.abs(pert.frames.action).max() <= 1.0  # recorded: the operator's own (clipped) action
+    # and the operator reacted to it: its recorded actions are not the unperturbed episode's
+    assert not np.allclose(pert.frames.action[:n], plain.frames.action[:n])
     env.close()
 
 
