@@ -13,10 +13,12 @@ generate_demos:  # rlt.data.collect.DemosConfig
   # Overrides of rlt.envs.teleop.TeleopConfig (the operator's own defaults apply otherwise),
   # e.g. noise_std, contact_speed, probe_prob, max_probes, pause_prob.
   teleop: {}
-  # the recorded action: "executed", what the operator's hand did, or "intended", its motion before
-  # the hand's white noise and drift (the env executes the noisy one either way; DART records the
-  # supervisor's own control). "intended" did not help the base (docs/findings.md, 2026-12-18).
-  label: executed
+  # the recorded action: "intended", the operator's motion before its hand's white noise and drift,
+  # or "executed", what its hand did (the env executes the noisy one either way). The executed one
+  # carries the hand's drifting bias, which the state partly reveals, so a clone of it corrects less:
+  # with perfect state, re-planning every 10 steps, 15/20 vs 11/20 Ethernet and 12/20 vs 9/20 charger
+  # critical successes (benchmarks/bc_ceiling.py, docs/findings.md, 2026-12-18).
+  label: intended
 
 # Off by default (0 episodes, pretrain_vla.use_corpus: false): on Ethernet a 200-episode DART corpus,
 # with or without the goal head, left the base at 0/20 (docs/findings.md, 2026-12-18). The `corpus`
@@ -35,7 +37,7 @@ generate_corpus:  # rlt.data.corpus.CorpusConfig: the pretraining corpus (stands
     burst_seconds: 0.3
     contact_scale: 0.5
   teleop: {}
-  label: executed  # as generate_demos.label
+  label: intended  # as generate_demos.label
   workers: 2
 
 pretrain_vla:  # rlt.vla.recipes.PretrainConfig

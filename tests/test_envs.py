@@ -173,6 +173,56 @@ def test_damage_is_named_and_ends_the_episode():
     assert info["part_force"] > 15.0
 
 
+def test_a_slow_misaligned_press_is_a_jam_not_damage():
+    """Ethernet held 3 mm off the mouth and lowered at the operator's contact speed onto the rim:
+    the blocked push saturates (~30 N) below RIM_N, so the episode goes on (a policy can back off
+    and retry), while the full-speed plunge above still bends the pins."""
+    require_task("ethernet")
+    env = make_env("ethernet", "critical", render=False)
+
+    def offset_press(env, obs):
+        p = env.plug_tip_in_port()
+        c, s = np.cos(env.port_yaw), np.sin(env.port_yaw)
+        w = np.array([c * p[0] - s * p[1], s * p[0] + c * p[1]]) - np.array([c, s]) * 0.003  # 3 mm off along x
+        a = np.zeros(14)
+        a[6] = a[13] = 1.0
+        a[7:9] = np.clip(-w / env.config.max_dpos, -0.2, 0.2)
+        a[9] = -0.2 if np.hypot(*w) < 0.0005 else 0.0
+        return a
+
+    peak = 0.0
+    obs, info = env.reset(seed=5000)
+    for _ in range(250):
+        obs, _, terminated, truncated, info = env.step(offset_press(env, obs))
+        peak = max(peak, info["part_force"])
+        assert not terminated, info["failure_reason"]
+    assert info["task_state"]["tip_depth"] > -0.001 and peak > 20.0, (info["task_state"], peak)  # on the rim, pressing
+
+
+def test_ethernet_operator_aligns_before_it_descends():
+    """The operator's funnel: found ~1 cm above the mouth and 2.5 mm off its axis, it corrects
+    sideways and does not go lower (before the funnel it aimed 1.5 mm above the mouth, a step that
+    was all descent and left the plug low and off: what its cloned policies pressed on the rim)."""
+    import mujoco
+
+    require_task("ethernet")
+    env = make_env("ethernet", "critical", render=False)
+    obs, info = env.reset(seed=5000)
+    tel = make_teleop(env, seed=5000)
+    while env.plug_tip_in_port()[2] > 0.01:
+        obs, _, terminated, truncated, info = env.step(tel.act(obs))
+        assert not (terminated or truncated), info
+    # Move the port so that the plug tip is 2.5 mm off its axis (the mouth the operator reads moves with it).
+    bid = env.model.body("port").id
+    env.port_xy = env.site_pos("plug_tip")[:2] - np.array([np.cos(env.port_yaw), np.sin(env.port_yaw)]) * 0.0025
+    env.model.body_pos[bid, :2] = env.port_xy
+    mujoco.mj_forward(env.model, env.data)
+    cmd = tel.arm_commands(env)["right"]
+    hand, _ = env.target_pose("right")
+    assert cmd.pos[2] - hand[2] > -0.001, f"commands {1e3 * (cmd.pos[2] - hand[2]):.1f} mm of descent while 2.5 mm off"
+    assert np.hypot(*(cmd.pos[:2] - hand[:2])) > 0.002  # and it goes sideways, toward the mouth
+
+
 def test_screw_overload_strips():
     """Engaged, then pushed with the drive's full force while turning: the head strips."""
     require_task("screw")

@@ -62,7 +62,9 @@ class DemosConfig:
     max_attempts_factor: float = 3.0  # give up after this many x the requested demo episodes
     workers: int = 2  # episode processes (rendering dominates: two cores halve the wall time)
     teleop: TeleopConfig = field(default_factory=TeleopConfig)  # overrides of the operator's defaults
-    label: str = "executed"  # recorded action: "executed" (what the hand did) or "intended" (before its noise)
+    # recorded action: "intended" (the operator's motion before its hand's noise; cloned better,
+    # docs/findings.md "The ceiling of behaviour cloning") or "executed" (what the hand did)
+    label: str = "intended"
 
     def __post_init__(self):
         check_recording_config(self, ("episodes_critical", "episodes_full", "stats_episodes"))

@@ -43,7 +43,9 @@ class CorpusConfig:
     image_stride: int = 2  # cameras on every this-many-th frame
     dart: DartConfig = field(default_factory=lambda: DartConfig(noise_std=0.3))
     teleop: TeleopConfig = field(default_factory=TeleopConfig)  # the same operator as the demos
-    label: str = "executed"  # recorded action: "executed" (what the hand did) or "intended" (before its noise)
+    # recorded action: "intended" (the operator's motion before its hand's noise; cloned better,
+    # docs/findings.md "The ceiling of behaviour cloning") or "executed" (what the hand did)
+    label: str = "intended"
     workers: int = 2  # outputs are identical for any value
 
     def __post_init__(self):

@@ -13,7 +13,7 @@ Misaligned prongs land on the face and stop, which is what makes an operator (an
 probe: back off, readjust, try again. Each slot has a spring contact (a capsule on a slide,
 like the grip contacts of a real outlet) that squeezes the seated blades; success needs both
 blades past them *and* a pull-out check (3 N, in a copy of the state with the grasp released)
-that their grip holds. Damage: a low-passed contact force on the plug over 60 N, or over 25 N
+that their grip holds. Damage: a low-passed contact force on the plug over 60 N, or over 35 N
 while the blades press on the face outside the slots, bends the prongs ("bent_prongs").
 """
 
@@ -58,9 +58,10 @@ SEATED_DEPTH = 0.012  # both tips this far below the face (past the springs) = p
 # releasing the grasp in a copy of the state (BimanualEnv.pull_out_holds).
 PULL_OUT_N, PULL_OUT_S, PULL_OUT_RISE = 3.0, 0.1, 0.001
 # Damage: a low-passed contact force on the plug over BEND_N, or over FACE_N while the blades
-# press on the face outside their slots, bends the blades.
+# press on the face outside their slots, bends the blades. FACE_N is above the ~30 N of a blocked
+# push (a jam, as Ethernet's RIM_N, which says why) and below a full-speed plunge's impact.
 BEND_N = 60.0
-FACE_N = 25.0
+FACE_N = 35.0
 SOCKET_CENTER = np.array([0.10, 0.12])
 # The plug is held with its top 5 mm inside the fingers.
 PLUG_IN_HAND = np.array([0.0, 0.0, -0.05 - PLUG_BZ + 0.005])

@@ -46,7 +46,11 @@ NOTCH_Z = -PLUG_HZ + (SEATED_DEPTH - LATCH_DEPTH)  # notch centre in the plug fr
 PULL_OUT_N, PULL_OUT_S = 4.0, 0.1
 PULL_OUT_PLAY = 0.0025  # how far a latched plug may rise under the pull-out force
 CRACK_N = 60.0
-RIM_N = 20.0
+# Above the ~30 N that a blocked push saturates at (the drive's lead cap, docs/tasks.md), below the
+# impact of a full-speed plunge: a misaligned press is a jam to back off from, not damage (the paper's
+# RLT "applies pressure and wiggles the connector" on a missed first try). At 20 N an open-loop
+# chunk that met the rim bent the pins before it ended (benchmarks/bc_ceiling.py, issue 18).
+RIM_N = 35.0
 PORT_CENTER = np.array([0.12, 0.10])
 # The plug is held with its top 5 mm inside the fingers: tip 7.4 cm below the hand origin.
 PLUG_IN_HAND = np.array([0.0, 0.0, -0.05 - PLUG_HZ + 0.005])
@@ -187,6 +191,7 @@ class EthernetEnv(BimanualEnv):
     def task_state(self) -> dict[str, float]:
         p = self.plug_tip_in_port()
         return {"tip_x": float(p[0]), "tip_y": float(p[1]), "tip_depth": float(-p[2]),
+                "yaw_error": EthernetTeleop._yaw_error(self),
                 "latch": float(self.data.qpos[self.model.jnt_qposadr[self.model.joint("latch").id]])}
 
 
@@ -200,6 +205,7 @@ class EthernetTeleop(Teleoperator):
     GENTLE = 0.0015  # m: how far below the plug it aims while sliding in (~9 N if blocked)
     PUSH = 0.0035  # m: the decisive push on the latch (~21 N)
     FINE_SPEED = 0.1  # fraction of the max step for the final alignment over the mouth
+    FUNNEL = 4.0  # hover height (m) per m of lateral error above the mouth
 
     def task_reset(self) -> None:
         self.stall = 0
@@ -244,8 +250,9 @@ class EthernetTeleop(Teleoperator):
             return {"left": left, "right": ArmCommand(pos=pos, quat=q, grip=1.0, contact=True)}
         in_mouth = p[2] < -0.001 and lateral < 0.002
         if not in_mouth and not (aligned and p[2] < 0.003):
-            # Above the mouth: align over it (from 2 cm up when far off), then come down to 1.5 mm.
-            hover = 0.02 if lateral > 0.004 else 0.0015
+            # Above the mouth: a funnel, the hover height grows with the lateral error (2 cm up when
+            # far off, 1.5 mm when aligned), so it aligns as it comes down and is never low while off.
+            hover = min(0.02, 0.0015 + self.FUNNEL * lateral)
             pos, q = self._hand_pose_for_tip(env, mouth + np.array([0, 0, hover]))
             if p[2] < 0.001 and self.stall > 5:
                 self.backoff, self.stall = 10, 0

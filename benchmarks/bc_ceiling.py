@@ -1,0 +1,191 @@
+"""The ceiling of behaviour cloning with perfect perception: chunked BC of the operator from
+privileged state, no cameras.
+
+    python benchmarks/bc_ceiling.py --task ethernet [--demos 200] [--label executed] [--dart 0]
+        [--dagger-rounds 0] [--steps 6000]
+        [--execute 1,5,10] [--episodes 20] [--seed-set tuning]
+
+It records `--demos` successful critical-phase teleop episodes (unrendered, demo seeds from
+7,000,000: no reported number uses them), trains an MLP (3 x 512) by MSE to map proprio + the
+task's privileged `env.task_state()` (the part's pose relative to the opening) to the operator's
+next H = 50 actions, and evaluates it from the critical reset, executing `--execute` steps of each
+chunk open loop before re-planning. A VLA sees less than this policy does and learns from fewer
+demos, so when this ceiling is low at the base's re-planning cadence (C = 10) the base's failure
+is in the data or the task, not in its cameras or training (docs/findings.md, issue 18).
+"""
+
+from __future__ import annotations
+
+import collections
+import time
+
+import click
+import numpy as np
+import torch
+import torch.nn as nn
+
+from rlt.data.collect import DartConfig, Perturbation
+from rlt.envs.registry import TASKS, make_env, make_teleop
+from rlt.rl.online import EVAL_SEED_SETS, evaluation_seeds
+
+H = 50  # the VLA's chunk length: the same targets it is trained on
+DEMO_SEED0 = 7_000_000
+
+
+def features(env, obs) -> np.ndarray:
+    return np.concatenate([obs["proprio"], list(env.task_state().values())]).astype(np.float32)
+
+
+def record(env, demos: int, label: str, dart: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(features, chunk targets, chunk masks) of every frame of `demos` successful operator episodes;
+    with `dart` > 0 the executed action carries DART bursts of that size (rlt.data.collect.DartConfig)
+    and every episode is kept, as in the pretraining corpus (the operator labels each state)."""
+    x, y, m = [], [], []
+    seed, kept = DEMO_SEED0, 0
+    while kept < demos:
+        seed += 1
+        obs, info = env.reset(seed=seed)
+        tel = make_teleop(env, seed=seed)
+        perturb = Perturbation(DartConfig(noise_std=dart), env.dt, seed + 1) if dart > 0 else None
+        fs, acts = [], []
+        while True:
+            a = tel.act(obs)
+            fs.append(features(env, obs))
+            acts.append(tel.intended if label == "intended" else a)
+            if perturb is not None:
+                a = np.clip(a + perturb(info["critical_phase"]), -1.0, 1.0).astype(np.float32)
+            obs, _, terminated, truncated, info = env.step(a)
+            if terminated or truncated:
+                break
+        if not info["success"] and perturb is None:
+            continue
+        kept += 1
+        yy, mm = chunks_of(np.array(acts))
+        x += fs
+        y += yy
+        m += mm
+    return np.array(x), np.array(y), np.array(m)
+
+
+def chunks_of(acts: np.ndarray) -> tuple[list, list]:
+    """The H-step chunk target and mask at every frame of one episode's action sequence."""
+    y, m = [], []
+    for t in range(len(acts)):
+        n = min(H, len(acts) - t)
+        chunk, mask = np.zeros((H, acts.shape[1]), np.float32), np.zeros(H, np.float32)
+        chunk[:n], mask[:n] = acts[t:t + n], 1.0
+        y.append(chunk), m.append(mask)
+    return y, m
+
+
+def dagger_round(env, policy, episodes: int, execute: int, label: str, seed0: int):
+    """DAgger: roll out the policy, the operator labels every state it visits (it runs alongside, so
+    its own state, e.g. its stall counters, follows the episode); returns the labelled frames."""
+    x, y, m = [], [], []
+    for i in range(episodes):
+        obs, info = env.reset(seed=seed0 + i)
+        tel = make_teleop(env, seed=seed0 + i)
+        fs, acts, k, chunk = [], [], execute, None
+        while True:
+            a_op = tel.act(obs)
+            fs.append(features(env, obs))
+            acts.append(tel.intended if label == "intended" else a_op)
+            if k >= execute:
+                chunk, k = policy(features(env, obs)), 0
+            obs, _, terminated, truncated, info = env.step(chunk[k])
+            k += 1
+            if terminated or truncated:
+                break
+        yy, mm = chunks_of(np.array(acts))
+        x += fs
+        y += yy
+        m += mm
+    return np.array(x), np.array(y), np.array(m)
+
+
+def train(x, y, m, steps: int, seed: int = 0):
+    torch.manual_seed(seed)
+    x, y, m = map(torch.from_numpy, (x, y, m))
+    xm, xs = x.mean(0), x.std(0).clamp_min(1e-4)
+    flat = y.reshape(-1, y.shape[-1])
+    ym, ys = flat.mean(0), flat.std(0).clamp_min(1e-2)
+    net = nn.Sequential(nn.Linear(x.shape[1], 512), nn.GELU(), nn.Linear(512, 512), nn.GELU(),
+                        nn.Linear(512, 512), nn.GELU(), nn.Linear(512, H * y.shape[-1]))
+    opt = torch.optim.AdamW(net.parameters(), 1e-3, weight_decay=1e-4)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps)
+    for _ in range(steps):
+        i = torch.randint(0, len(x), (256,))
+        err = ((net((x[i] - xm) / xs).view(-1, H, y.shape[-1]) - (y[i] - ym) / ys) ** 2).mean(-1)
+        loss = (err * m[i]).sum() / m[i].sum()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        sched.step()
+
+    @torch.no_grad()
+    def policy(f: np.ndarray) -> np.ndarray:
+        out = net((torch.from_numpy(f) - xm) / xs).view(H, y.shape[-1]) * ys + ym
+        return out.clamp(-1.0, 1.0).numpy()
+
+    return policy, loss.item()
+
+
+def evaluate(env, policy, seeds: list[int], execute: int) -> tuple[collections.Counter, dict]:
+    """Outcome counts, and per outcome the median final `task_state` (where those episodes ended)."""
+    ends, final = collections.Counter(), collections.defaultdict(list)
+    for s in seeds:
+        obs, info = env.reset(seed=s)
+        chunk, k = None, execute
+        while True:
+            if k >= execute:
+                chunk, k = policy(features(env, obs)), 0
+            obs, _, terminated, truncated, info = env.step(chunk[k])
+            k += 1
+            if terminated or truncated:
+                break
+        outcome = "success" if info["success"] else (info.get("failure_reason") or "timeout")
+        ends[outcome] += 1
+        final[outcome].append(list(env.task_state().values()))
+    keys = list(env.task_state())
+    return ends, {o: dict(zip(keys, np.median(v, 0).round(4).tolist())) for o, v in final.items()}
+
+
+@click.command()
+@click.option("--task", default="ethernet", show_default=True, type=click.Choice(sorted(TASKS)))
+@click.option("--demos", default=200, show_default=True, help="Successful critical-phase teleop episodes.")
+@click.option("--label", default="executed", show_default=True, type=click.Choice(["executed", "intended"]))
+@click.option("--dart", default=0.0, show_default=True, help="DART burst size on the executed action (0 = off).")
+@click.option("--dagger-rounds", default=0, show_default=True,
+              help="DAgger rounds after the first fit: roll out at the largest --execute, relabel, refit.")
+@click.option("--dagger-episodes", default=50, show_default=True, help="Rollouts per DAgger round.")
+@click.option("--steps", default=6000, show_default=True, help="MSE training steps (batch 256).")
+@click.option("--execute", default="1,5,10", show_default=True, help="Open-loop chunk prefixes to evaluate.")
+@click.option("--episodes", default=20, show_default=True, help="Evaluation episodes per prefix.")
+@click.option("--seed-set", default="tuning", show_default=True, type=click.Choice(EVAL_SEED_SETS))
+def main(task, demos, label, dart, dagger_rounds, dagger_episodes, steps, execute, episodes, seed_set):
+    torch.set_num_threads(1)
+    prefixes = [int(e) for e in execute.split(",")]
+    if any(not 1 <= e <= H for e in prefixes):
+        raise click.BadParameter(f"each prefix must be in [1, {H}], got {execute}", param_hint="--execute")
+    env = make_env(task, "critical", render=False)
+    t0 = time.time()
+    x, y, m = record(env, demos, label, dart)
+    t1 = time.time()
+    policy, loss = train(x, y, m, steps)
+    for r in range(dagger_rounds):  # rollout seeds from 8,000,000: neither demos nor evaluation
+        dx, dy, dm = dagger_round(env, policy, dagger_episodes, max(prefixes), label, 8_000_000 + r * dagger_episodes)
+        x, y, m = np.concatenate([x, dx]), np.concatenate([y, dy]), np.concatenate([m, dm])
+        policy, loss = train(x, y, m, steps)
+    print(f"{task}: {demos} demos ({len(x)} frames, {t1 - t0:.0f} s), label {label}, DART {dart}, {dagger_rounds} DAgger rounds x {dagger_episodes}, {steps} steps "
+          f"({time.time() - t1:.0f} s, final loss {loss:.3f}), CPU {torch.backends.cpu.get_cpu_capability()}")
+    seeds = evaluation_seeds("critical", episodes, seed_set)
+    for e in prefixes:
+        ends, final = evaluate(env, policy, seeds, e)
+        print(f"  execute {e:>2}: {ends['success']}/{episodes} success  {dict(ends.most_common())}", flush=True)
+        for outcome, state in final.items():
+            if outcome != "success":
+                print(f"      {outcome} episodes end at (median task_state): {state}")
+
+
+if __name__ == "__main__":
+    main()
