@@ -199,28 +199,45 @@ def test_a_slow_misaligned_press_is_a_jam_not_damage():
     assert info["task_state"]["tip_depth"] > -0.001 and peak > 20.0, (info["task_state"], peak)  # on the rim, pressing
 
 
-def test_ethernet_operator_aligns_before_it_descends():
-    """The operator's funnel: found ~1 cm above the mouth and 2.5 mm off its axis, it corrects
-    sideways and does not go lower (before the funnel it aimed 1.5 mm above the mouth, a step that
-    was all descent and left the plug low and off: what its cloned policies pressed on the rim)."""
+# task -> (the opening's body, its xy attribute on the env, the part's height above the opening,
+# a lateral offset where the operator's old step went down and the funnel does not)
+FUNNEL_TASKS = {
+    "ethernet": ("port", "port_xy", lambda env: env.plug_tip_in_port()[2], 0.0025),
+    "charger": ("strip", "socket_xy", lambda env: env.prong_tips()[:, 2].max(), 0.0015),
+}
+
+
+@pytest.mark.parametrize("task", sorted(FUNNEL_TASKS))
+def test_connector_operator_aligns_before_it_descends(task):
+    """The operator's funnel: found ~1 cm above the opening and a few mm off its axis, it corrects
+    sideways and does not go lower (before the funnel its step there was nearly all descent, which
+    left the plug low and off: what its cloned policies pressed on the rim)."""
     import mujoco
 
-    require_task("ethernet")
-    env = make_env("ethernet", "critical", render=False)
+    require_task(task)
+    body, attr, height, offset = FUNNEL_TASKS[task]
+    env = make_env(task, "critical", render=False)
     obs, info = env.reset(seed=5000)
     tel = make_teleop(env, seed=5000)
-    while env.plug_tip_in_port()[2] > 0.01:
+    if task == "charger":
+        tel.aim_xy, tel.aim_yaw = np.zeros(2), 0.0  # no perception error: it aims at the socket
+    while height(env) > 0.01:
         obs, _, terminated, truncated, info = env.step(tel.act(obs))
         assert not (terminated or truncated), info
-    # Move the port so that the plug tip is 2.5 mm off its axis (the mouth the operator reads moves with it).
-    bid = env.model.body("port").id
-    env.port_xy = env.site_pos("plug_tip")[:2] - np.array([np.cos(env.port_yaw), np.sin(env.port_yaw)]) * 0.0025
-    env.model.body_pos[bid, :2] = env.port_xy
+    # Move the opening so that the tip (centre) is `offset` off its axis; what the operator reads moves with it.
+    yaw = env.port_yaw if task == "ethernet" else env.socket_yaw
+    tips = ["plug_tip"] if task == "ethernet" else ["prong0_tip", "prong1_tip"]
+    centre = np.mean([env.site_pos(t)[:2] for t in tips], axis=0)
+    xy = centre - np.array([np.cos(yaw), np.sin(yaw)]) * offset
+    setattr(env, attr, xy)
+    env.model.body_pos[env.model.body(body).id, :2] = xy
     mujoco.mj_forward(env.model, env.data)
+    if task == "charger":
+        tel.committed, tel.settled = False, 0  # not yet aligned, so not committed to the descent
     cmd = tel.arm_commands(env)["right"]
     hand, _ = env.target_pose("right")
-    assert cmd.pos[2] - hand[2] > -0.001, f"commands {1e3 * (cmd.pos[2] - hand[2]):.1f} mm of descent while 2.5 mm off"
-    assert np.hypot(*(cmd.pos[:2] - hand[:2])) > 0.002  # and it goes sideways, toward the mouth
+    assert cmd.pos[2] - hand[2] > -0.001, f"commands {1e3 * (cmd.pos[2] - hand[2]):.1f} mm of descent while off"
+    assert np.hypot(*(cmd.pos[:2] - hand[:2])) > 0.001  # and it goes sideways, toward the opening
 
 
 def test_screw_overload_strips():

@@ -272,6 +272,7 @@ class ChargerTeleop(Teleoperator):
     ALIGN_Z = 0.006  # fine alignment height (prongs inside the recess, above the face)
     SETTLE_STEPS = 10  # steps held aligned before committing to the descent
     DESCENT_SPEED = 0.1  # fraction of the max delta on the final descent
+    FUNNEL = 4.0  # alignment height (m) per m of lateral error above ALIGN_Z
 
     def task_reset(self) -> None:
         self.misses = 0
@@ -342,7 +343,10 @@ class ChargerTeleop(Teleoperator):
             self.settled = self.settled + 1 if aligned else 0
             self.committed = self.settled >= self.SETTLE_STEPS
             if not self.committed:
-                z = self.ALIGN_Z if err_xy < 0.002 else max(self.ALIGN_Z, min(mid[2], self.HOVER_Z))
+                # A funnel (as Ethernet's operator): the height grows with the lateral error, so it
+                # aligns as it comes down; a step at 2 mm, as before, left the descent to a hidden
+                # threshold (its aim error) that a cloned policy cannot see.
+                z = min(self.HOVER_Z, self.ALIGN_Z + self.FUNNEL * err_xy)
                 pos, q = self._hand_target(env, aim + np.array([0, 0, z]), base_yaw + self.aim_yaw)
                 return {"left": left, "right": ArmCommand(pos=pos, quat=q, grip=1.0, contact=True)}
         # Descend onto the socket, slowly. The target leads the prongs by a few mm only: the
