@@ -22,7 +22,7 @@ import time
 import click
 import numpy as np
 import torch
-import torch.nn as nn
+from torch import nn
 
 from rlt.data.collect import DartConfig, Perturbation
 from rlt.envs.registry import TASKS, make_env, make_teleop
@@ -36,35 +36,34 @@ def features(env, obs) -> np.ndarray:
     return np.concatenate([obs["proprio"], list(env.task_state().values())]).astype(np.float32)
 
 
-def record(env, demos: int, label: str, dart: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(features, chunk targets, chunk masks) of every frame of `demos` successful operator episodes;
-    with `dart` > 0 the executed action carries DART bursts of that size (rlt.data.collect.DartConfig)
-    and every episode is kept, as in the pretraining corpus (the operator labels each state)."""
-    x, y, m = [], [], []
-    seed, kept = DEMO_SEED0, 0
-    while kept < demos:
-        seed += 1
-        obs, info = env.reset(seed=seed)
-        tel = make_teleop(env, seed=seed)
-        perturb = Perturbation(DartConfig(noise_std=dart), env.dt, seed + 1) if dart > 0 else None
-        fs, acts = [], []
-        while True:
-            a = tel.act(obs)
-            fs.append(features(env, obs))
-            acts.append(tel.intended if label == "intended" else a)
-            if perturb is not None:
-                a = np.clip(a + perturb(info["critical_phase"]), -1.0, 1.0).astype(np.float32)
-            obs, _, terminated, truncated, info = env.step(a)
-            if terminated or truncated:
-                break
-        if not info["success"] and perturb is None:
-            continue
-        kept += 1
-        yy, mm = chunks_of(np.array(acts))
-        x += fs
-        y += yy
-        m += mm
-    return np.array(x), np.array(y), np.array(m)
+class ChunkExecutor:
+    """Runs `policy` as the base does: the first `execute` steps of each chunk open loop, then re-plan."""
+
+    def __init__(self, policy, execute: int):
+        self.policy, self.execute = policy, execute
+        self.chunk, self.k = None, execute
+
+    def __call__(self, env, obs) -> np.ndarray:
+        if self.k >= self.execute:
+            self.chunk, self.k = self.policy(features(env, obs)), 0
+        self.k += 1
+        return self.chunk[self.k - 1]
+
+
+def operator_episode(env, seed: int, label: str, drive=None) -> tuple[list, np.ndarray, dict]:
+    """One episode in which the operator labels every state (it runs alongside whoever drives, so its
+    own state, e.g. its stall counters, follows the episode): (features, labels, last info).
+    `drive(env, obs, info, operator_action)` gives the executed action (None: the operator's)."""
+    obs, info = env.reset(seed=seed)
+    tel = make_teleop(env, seed=seed)
+    fs, acts = [], []
+    while True:
+        a = tel.act(obs)
+        fs.append(features(env, obs))
+        acts.append(tel.intended if label == "intended" else a)
+        obs, _, terminated, truncated, info = env.step(a if drive is None else drive(env, obs, info, a))
+        if terminated or truncated:
+            return fs, np.array(acts), info
 
 
 def chunks_of(acts: np.ndarray) -> tuple[list, list]:
@@ -78,29 +77,42 @@ def chunks_of(acts: np.ndarray) -> tuple[list, list]:
     return y, m
 
 
-def dagger_round(env, policy, episodes: int, execute: int, label: str, seed0: int):
-    """DAgger: roll out the policy, the operator labels every state it visits (it runs alongside, so
-    its own state, e.g. its stall counters, follows the episode); returns the labelled frames."""
+def frames(episodes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(features, chunk targets, chunk masks) of every frame of (features, labels) episodes."""
     x, y, m = [], [], []
-    for i in range(episodes):
-        obs, info = env.reset(seed=seed0 + i)
-        tel = make_teleop(env, seed=seed0 + i)
-        fs, acts, k, chunk = [], [], execute, None
-        while True:
-            a_op = tel.act(obs)
-            fs.append(features(env, obs))
-            acts.append(tel.intended if label == "intended" else a_op)
-            if k >= execute:
-                chunk, k = policy(features(env, obs)), 0
-            obs, _, terminated, truncated, info = env.step(chunk[k])
-            k += 1
-            if terminated or truncated:
-                break
-        yy, mm = chunks_of(np.array(acts))
+    for fs, acts in episodes:
+        yy, mm = chunks_of(acts)
         x += fs
         y += yy
         m += mm
     return np.array(x), np.array(y), np.array(m)
+
+
+def record(env, demos: int, label: str, dart: float = 0.0):
+    """The frames of `demos` successful operator episodes; with `dart` > 0 the executed action
+    carries DART bursts of that size (rlt.data.collect.DartConfig) and every episode is kept, as in
+    the pretraining corpus (the operator labels each state)."""
+    episodes, seed = [], DEMO_SEED0
+    while len(episodes) < demos:
+        seed += 1
+        drive = None
+        if dart > 0:
+            perturb = Perturbation(DartConfig(noise_std=dart), env.dt, seed + 1)
+            drive = lambda env, obs, info, a, p=perturb: np.clip(a + p(info["critical_phase"]), -1, 1).astype(np.float32)
+        fs, acts, info = operator_episode(env, seed, label, drive)
+        if info["success"] or dart > 0:
+            episodes.append((fs, acts))
+    return frames(episodes)
+
+
+def dagger_round(env, policy, episodes: int, execute: int, label: str, seed0: int):
+    """DAgger: the frames of `episodes` rollouts of the policy, every visited state labelled by the operator."""
+    rollouts = []
+    for i in range(episodes):
+        run = ChunkExecutor(policy, execute)
+        fs, acts, _ = operator_episode(env, seed0 + i, label, lambda env, obs, info, a, run=run: run(env, obs))
+        rollouts.append((fs, acts))
+    return frames(rollouts)
 
 
 def train(x, y, m, steps: int, seed: int = 0):
@@ -135,12 +147,9 @@ def evaluate(env, policy, seeds: list[int], execute: int) -> tuple[collections.C
     ends, final = collections.Counter(), collections.defaultdict(list)
     for s in seeds:
         obs, info = env.reset(seed=s)
-        chunk, k = None, execute
+        run = ChunkExecutor(policy, execute)
         while True:
-            if k >= execute:
-                chunk, k = policy(features(env, obs)), 0
-            obs, _, terminated, truncated, info = env.step(chunk[k])
-            k += 1
+            obs, _, terminated, truncated, info = env.step(run(env, obs))
             if terminated or truncated:
                 break
         outcome = "success" if info["success"] else (info.get("failure_reason") or "timeout")
