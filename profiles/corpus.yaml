@@ -1,9 +1,10 @@
-# The issue-18 levers together: a DART-perturbed pretraining corpus per task (200 critical + 50
-# full-task episodes, cameras every 2nd frame), the operator's intended actions as labels, the
-# auxiliary goal head, and the optimizer that gave the first successes on Ethernet (lr 1e-3, 4 flow
-# samples per frame; docs/findings.md, 2026-12-18). A set of levers, not a validated recipe: 3000
-# steps are about one epoch of this corpus, and the Ethernet runs that succeeded trained ~30 epochs.
+# The issue-18 recipe so far: a pretraining corpus per task of operator episodes (200 critical + 50
+# full-task, cameras every 2nd frame; the operator's intended actions, the default label) and the
+# optimizer that fits it (lr 1e-3, 4 flow samples per frame, 5000 steps). On Ethernet a single-task
+# VLA on the 50 demos + 200 critical corpus episodes, trained this way, succeeded in 7/20 critical
+# episodes (the default pipeline's base: 0/50; docs/findings.md, 2026-12-18). DART bursts and the
+# goal head are off: neither helped (the BC ceiling with DART: 4/20 vs 8/20). Not yet run as this
+# profile (multi-task, then the fine-tune), nor timed.
 #   dvc exp run $(python -m rlt.profiles corpus)
-generate_demos: {label: intended}
-generate_corpus: {episodes_critical: 200, episodes_full: 50, label: intended}
-pretrain_vla: {use_corpus: true, train: {steps: 3000, lr: 0.001, flow_samples: 4, goal_weight: 1.0}}
+generate_corpus: {episodes_critical: 200, episodes_full: 50, dart: {noise_std: 0.0}}
+pretrain_vla: {use_corpus: true, train: {steps: 5000, lr: 0.001, flow_samples: 4}}
