@@ -3,22 +3,15 @@ refused before any episode is recorded."""
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
 from click.testing import CliRunner
-
-PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "bc_ceiling.py"
+from conftest import load_benchmark
 
 
 @pytest.fixture(scope="module")
 def bc():
-    spec = importlib.util.spec_from_file_location("bc_ceiling", PATH)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_benchmark("bc_ceiling")
 
 
 def test_chunk_targets_are_the_next_H_actions_masked_past_the_end(bc):
@@ -33,7 +26,7 @@ def test_operator_episode_labels_with_the_intended_action_and_can_be_driven(bc):
     from rlt.envs import make_env
 
     env = make_env("ethernet", "critical", render=False)
-    held = lambda env, obs, info, a: np.zeros(14, np.float32)  # noqa: E731  # someone else drives: stand still
+    held = lambda env, obs, info, a: np.zeros(14, np.float32)  # someone else drives: stand still
     fs, acts, info = bc.operator_episode(env, 3, "intended", held)
     assert len(fs) == len(acts) == info["step"] and not info["success"]  # standing still never seats it
     assert np.abs(acts[:, 7:10]).max() > 0.05  # the operator still says where to go, every step

@@ -3,21 +3,14 @@ check itself is long and needs data/vla/, so it is not run here)."""
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
-
-PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "rlt_learning_check.py"
+from conftest import load_benchmark
 
 
 @pytest.fixture(scope="module")
 def check():
-    spec = importlib.util.spec_from_file_location("rlt_learning_check", PATH)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_benchmark("rlt_learning_check")
 
 
 def test_defaults_and_overrides(check):
