@@ -23,7 +23,8 @@ generate_demos:  # rlt.data.collect.DemosConfig
 # Off by default (0 episodes, pretrain_vla.use_corpus: false) until it is sized into the default
 # pipeline's budget. On Ethernet 200 critical corpus episodes (no DART) beside the 50 demos took a
 # single-task VLA from 3/20 to 7/20 critical successes on eval_base's first 20 seeds, 11/50 on all 50
-# (trained 5000 steps, not 3000; docs/findings.md, 2026-12-18). The `corpus` profile turns it on: dvc exp run $(python -m rlt.profiles corpus)
+# (trained 5000 steps, not 3000; docs/findings.md, 2026-12-18). The `corpus` profile turns it on:
+#   dvc exp run $(python -m rlt.profiles corpus)
 generate_corpus:  # rlt.data.corpus.CorpusConfig: the pretraining corpus (stands in for pi0.6's broad robot data)
   tasks: [ethernet, charger, screw, zip_tie]  # dvc.yaml foreach runs one stage per task
   seed: 0  # its own seed stream ("corpus"): never the demos' or the statistics' episodes

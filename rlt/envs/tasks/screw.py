@@ -371,7 +371,8 @@ class ScrewEnv(BimanualEnv):
     def task_state(self) -> dict[str, float]:
         lateral, height = self.tip_in_screw()
         d = self.site_pos("driver_tip") - self.socket_pos()  # world frame: where the bit is, not just how far
-        return {"tip_lateral": lateral, "tip_height": height, "tip_dx": float(d[0]), "tip_dy": float(d[1]), "axis_error_deg": float(np.rad2deg(self.axis_error())),
+        return {"tip_lateral": lateral, "tip_height": height, "tip_dx": float(d[0]), "tip_dy": float(d[1]),
+                "axis_error_deg": float(np.rad2deg(self.axis_error())),
                 "tilt_deg": float(np.rad2deg(self.tilt)), "depth": self.screw_depth(),
                 "turns": float(-self.data.qpos[self._hinge_adr] / (2 * np.pi)), "engaged": float(self.engaged),
                 "press": float(self.press), "cam_outs": float(self.cam_outs)}
