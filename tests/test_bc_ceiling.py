@@ -22,14 +22,21 @@ def test_chunk_targets_are_the_next_H_actions_masked_past_the_end(bc):
     assert m[20].sum() == 40 and not y[20][40:].any()  # 40 real steps left, the rest padded and masked
 
 
-def test_operator_episode_labels_with_the_intended_action_and_can_be_driven(bc):
+def test_operator_episode_labels_the_driven_states_with_the_chosen_action(bc):
     from rlt.envs import make_env
 
     env = make_env("ethernet", "critical", render=False)
-    held = lambda env, obs, info, a: np.zeros(14, np.float32)  # someone else drives: stand still
-    fs, acts, info = bc.operator_episode(env, 3, "intended", held)
-    assert len(fs) == len(acts) == info["step"] and not info["success"]  # standing still never seats it
-    assert np.abs(acts[:, 7:10]).max() > 0.05  # the operator still says where to go, every step
+
+    def held(env, obs, info, a):  # someone else drives: stand still
+        return np.zeros(14, np.float32)
+
+    fs, intended, info = bc.operator_episode(env, 3, "intended", held)
+    assert len(fs) == len(intended) == info["step"] and not info["success"]  # standing still never seats it
+    assert np.abs(intended[:, 7:10]).max() > 0.05  # the operator still says where to go
+    fs2, executed, _ = bc.operator_episode(env, 3, "executed", held)
+    np.testing.assert_array_equal(np.array(fs), np.array(fs2))  # the same states either way
+    diff = executed[:, 7:10] - intended[:, 7:10]
+    assert 0.005 < diff.std() < 0.1  # the labels differ by the hand's noise, and only by it
 
 
 def test_a_tiny_run_end_to_end(bc):

@@ -181,9 +181,7 @@ def test_a_slow_misaligned_press_is_a_jam_not_damage():
     env = make_env("ethernet", "critical", render=False)
 
     def offset_press(env, obs):
-        p = env.plug_tip_in_port()
-        c, s = np.cos(env.port_yaw), np.sin(env.port_yaw)
-        w = np.array([c * p[0] - s * p[1], s * p[0] + c * p[1]]) - np.array([c, s]) * 0.003  # 3 mm off along x
+        w = probes.opening_offset(env) - np.array([np.cos(env.port_yaw), np.sin(env.port_yaw)]) * 0.003  # 3 mm off
         a = np.zeros(14)
         a[6] = a[13] = 1.0
         a[7:9] = np.clip(-w / env.config.max_dpos, -0.2, 0.2)

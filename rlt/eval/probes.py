@@ -19,17 +19,23 @@ def push_only(env: BimanualEnv) -> np.ndarray:
     return a
 
 
-def lateral_servo(env: BimanualEnv) -> np.ndarray:
-    """Centre the part over the opening from privileged state, then plunge at full speed; no yaw
-    control (Ethernet and charger: the tasks whose opening has a yaw)."""
+def opening_offset(env: BimanualEnv) -> np.ndarray:
+    """(2,) the part's tip (centre) offset from the opening's axis, world frame (m): Ethernet and
+    charger, the tasks whose opening has a yaw."""
     if env.task_name == "ethernet":
         p, yaw = env.plug_tip_in_port(), env.port_yaw
     elif env.task_name == "charger":
         p, yaw = env.prong_tips().mean(axis=0), env.socket_yaw
     else:
-        raise ValueError(f"lateral_servo knows ethernet and charger, not {env.task_name!r}")
+        raise ValueError(f"opening_offset knows ethernet and charger, not {env.task_name!r}")
     c, s = np.cos(yaw), np.sin(yaw)
-    w = np.array([c * p[0] - s * p[1], s * p[0] + c * p[1]])  # the tip's offset, world frame
+    return np.array([c * p[0] - s * p[1], s * p[0] + c * p[1]])
+
+
+def lateral_servo(env: BimanualEnv) -> np.ndarray:
+    """Centre the part over the opening from privileged state, then plunge at full speed; no yaw
+    control (Ethernet and charger: the tasks whose opening has a yaw)."""
+    w = opening_offset(env)
     a = np.zeros(ACTION_DIM)
     a[6] = a[13] = 1.0
     a[7:9] = np.clip(-w / env.config.max_dpos, -1, 1)

@@ -165,13 +165,17 @@ class EthernetEnv(BimanualEnv):
         p = self.plug_tip_in_port()
         return bool(self.is_grasped("plug") and np.hypot(p[0], p[1]) < 0.025 and p[2] < 0.055)
 
+    def yaw_error(self) -> float:
+        """The plug's yaw relative to the port's, wrapped to [-pi, pi) (rad)."""
+        x = quat_rotate(self.body_quat("plug"), [1.0, 0.0, 0.0])
+        return float((np.arctan2(x[1], x[0]) - self.port_yaw + np.pi) % (2 * np.pi) - np.pi)
+
     def damage_check(self) -> str | None:
         if self.part_force_peak > CRACK_N:
             return "cracked_latch"
         p = self.plug_tip_in_port()
         # Outside the opening (beyond the lead-in) with the tip at the mouth: on the rim or housing.
-        x = quat_rotate(self.body_quat("plug"), [1.0, 0.0, 0.0])
-        yaw = np.arctan2(x[1], x[0]) - self.port_yaw
+        yaw = self.yaw_error()
         c, s = abs(np.cos(yaw)), abs(np.sin(yaw))
         outside = (abs(p[0]) + PLUG_HX * c + PLUG_HY * s > PLUG_HX + CLEARANCE + FILLET
                    or abs(p[1]) + PLUG_HX * s + PLUG_HY * c > PLUG_HY + CLEARANCE + FILLET)
@@ -191,7 +195,7 @@ class EthernetEnv(BimanualEnv):
     def task_state(self) -> dict[str, float]:
         p = self.plug_tip_in_port()
         return {"tip_x": float(p[0]), "tip_y": float(p[1]), "tip_depth": float(-p[2]),
-                "yaw_error": EthernetTeleop._yaw_error(self),
+                "yaw_error": self.yaw_error(),
                 "latch": float(self.data.qpos[self.model.jnt_qposadr[self.model.joint("latch").id]])}
 
 
@@ -221,11 +225,6 @@ class EthernetTeleop(Teleoperator):
     def contact_reached(self, env: EthernetEnv) -> bool:
         return bool(env.plug_tip_in_port()[2] < 0.003)
 
-    @staticmethod
-    def _yaw_error(env: EthernetEnv) -> float:
-        x = quat_rotate(env.body_quat("plug"), [1.0, 0.0, 0.0])
-        return float((np.arctan2(x[1], x[0]) - env.port_yaw + np.pi) % (2 * np.pi) - np.pi)
-
     def arm_commands(self, env: EthernetEnv) -> dict[str, ArmCommand]:
         left = ArmCommand(pos=np.array(scene.HOME_POS["left"]), quat=np.array([1.0, 0, 0, 0]))
         mouth = np.array([*env.port_xy, PORT_TOP])
@@ -242,7 +241,7 @@ class EthernetTeleop(Teleoperator):
         lateral = np.hypot(p[0], p[1])
         moving = np.linalg.norm(env.data.qvel[env.model.jnt_dofadr[env.model.joint("plug_free").id]:][:3]) > 0.003
         self.stall = 0 if moving else self.stall + 1
-        aligned = lateral < self.ALIGN_TOL and abs(self._yaw_error(env)) < self.YAW_TOL
+        aligned = lateral < self.ALIGN_TOL and abs(env.yaw_error()) < self.YAW_TOL
         if self.backoff > 0:
             # Felt the plug stop on the rim: lift off it, then realign.
             self.backoff -= 1

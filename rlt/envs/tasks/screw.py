@@ -205,10 +205,14 @@ class ScrewEnv(BimanualEnv):
     def socket_pos(self) -> np.ndarray:
         return self.site_pos("screw_socket")
 
+    def tip_offset(self) -> np.ndarray:
+        """The bit tip's offset from the recess floor centre (world frame, m)."""
+        return self.site_pos("driver_tip") - self.socket_pos()
+
     def tip_in_screw(self) -> tuple[float, float]:
         """(lateral distance, height along the axis) of the bit tip from the recess floor centre."""
         a = self.screw_axis()
-        d = self.site_pos("driver_tip") - self.socket_pos()
+        d = self.tip_offset()
         h = float(d @ a)
         return float(np.linalg.norm(d - h * a)), h
 
@@ -370,7 +374,7 @@ class ScrewEnv(BimanualEnv):
 
     def task_state(self) -> dict[str, float]:
         lateral, height = self.tip_in_screw()
-        d = self.site_pos("driver_tip") - self.socket_pos()  # world frame: where the bit is, not just how far
+        d = self.tip_offset()  # where the bit is, not just how far
         return {"tip_lateral": lateral, "tip_height": height, "tip_dx": float(d[0]), "tip_dy": float(d[1]),
                 "axis_error_deg": float(np.rad2deg(self.axis_error())),
                 "tilt_deg": float(np.rad2deg(self.tilt)), "depth": self.screw_depth(),
