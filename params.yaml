@@ -20,20 +20,22 @@ generate_demos:  # rlt.data.collect.DemosConfig
   # critical successes (benchmarks/bc_ceiling.py, docs/findings.md, 2026-12-18).
   label: intended
 
-# Off by default (0 episodes, pretrain_vla.use_corpus: false) until it is sized into the default
-# pipeline's budget. On Ethernet 200 critical corpus episodes (no DART) beside the 50 demos took a
-# single-task VLA from 3/20 to 7/20 critical successes on eval_base's first 20 seeds, 11/50 on all 50
-# (trained 5000 steps, not 3000; docs/findings.md, 2026-12-18). The `corpus` profile turns it on:
-#   dvc exp run $(python -m rlt.profiles corpus)
+# The pretraining corpus (issue 18): many operator episodes per task, beside the demos, for the
+# generalist's pretraining (pi0.6's broad robot data in miniature; the paper's per-task demos are
+# 1-10 hours, these 200 + 50 episodes per task are ~10-20 min of robot time). On Ethernet, 200
+# critical corpus episodes beside the 50 demos took a single-task VLA from 3/20 to 7/20 critical
+# successes on eval_base's first 20 seeds, 11/50 on all 50 (docs/findings.md, 2026-12-18).
 generate_corpus:  # rlt.data.corpus.CorpusConfig: the pretraining corpus (stands in for pi0.6's broad robot data)
   tasks: [ethernet, charger, screw, zip_tie]  # dvc.yaml foreach runs one stage per task
   seed: 0  # its own seed stream ("corpus"): never the demos' or the statistics' episodes
   image_size: 64
-  episodes_critical: 0  # per task (corpus profile: 200); every episode is kept (the operator labels each state)
-  episodes_full: 0  # corpus profile: 50
+  episodes_critical: 200  # per task; every episode is kept (the operator labels each state)
+  episodes_full: 50  # full-task episodes: the approach and grasp the base must learn to hand over
   image_stride: 2  # cameras on every 2nd frame (rendering is most of an episode's cost)
-  dart:  # rlt.data.collect.DartConfig: bursts of drift on the executed action; the operator's is recorded
-    noise_std: 0.3
+  # rlt.data.collect.DartConfig: bursts of drift on the executed action; the operator's is recorded.
+  # Off (noise_std 0): with perfect state the clone of a DART corpus did worse (4/20 vs 8/20 at C = 10)
+  dart:
+    noise_std: 0.0
     tau: 0.1
     burst_rate: 0.5
     burst_seconds: 0.3
@@ -44,34 +46,42 @@ generate_corpus:  # rlt.data.corpus.CorpusConfig: the pretraining corpus (stands
 
 pretrain_vla:  # rlt.vla.recipes.PretrainConfig
   tasks: [ethernet, charger, screw, zip_tie]  # multi-task, language-conditioned generalist
-  use_corpus: false  # also train on data/corpus/<task> (the corpus profile)
+  use_corpus: true  # also train on data/corpus/<task>: pi0's recipe, a long generalist pretraining
   model: {}  # rlt.vla.model.VLAConfig overrides (defaults: d=128, 4 layers, 64x64, H=50, 10 flow steps)
   train:  # rlt.vla.train.TrainConfig
-    steps: 1500
+    # The VLA under-fits (docs/findings.md, issue 18): lr 1e-3 and 4 flow samples per frame took the
+    # fit of the operator's translation on unseen resets from ~0.5 to ~0.8-1 (3e-4 and 1 sample).
+    steps: 6000
     batch_size: 32
-    lr: 0.0003
+    lr: 0.001
+    flow_samples: 4  # (noise, t) draws per frame per backbone pass (the expert is ~1/5 of the cost)
     seed: 0
     log_every: 50
     progress: true
-    goal_weight: 0.0  # auxiliary goal-offset loss (VLA.goal_loss); the corpus profile: 1.0
-  threads: 1  # one thread: with a second busy process, 2 OpenMP threads ran 30x slower (spin-waits)
+    goal_weight: 0.0  # auxiliary goal-offset loss (VLA.goal_loss): did not help (docs/findings.md)
+  # Two threads: in the default pipeline little runs beside it (the downstream stages need its output),
+  # and the stage sets OMP_WAIT_POLICY=PASSIVE, so a busy process beside it costs ~20 % rather than
+  # OpenMP's spin-waits' 2x (one step: 222 ms alone and 381 ms beside a busy process, against 320 and
+  # 312 ms on one thread; docs/speed.md, 2026-12-18).
+  threads: 2
 
 finetune_vla:  # rlt.rl_token.finetune.FinetuneConfig (per task; Alg. 1 lines 1-3)
   rl_token: {}  # rlt.rl_token.model.RLTokenConfig overrides (defaults: 2+2 layers, width 128, context dropout 0.9)
   train:
-    # paper: 2000-10000 on real robot data; sized for 2 CPU cores here. 1500 steps with 4 flow
-    # samples per frame vs 600 x 1 (same base VLA, 40 critical eval episodes): charger 0.02 -> 0.20,
-    # ethernet 0.30 -> 0.33. Fresh clone: 669-677 s per task with two fine-tunes side by side.
-    steps: 1500
-    flow_samples: 4  # (noise, t) draws per frame per backbone pass (the expert is ~1/5 of the cost)
+    # alpha 0: the VLA stays the pretrained generalist and only the RL token trains (the paper's
+    # fine-tuning of the VLA is optional, Alg. 1 line 2). Its pretraining already holds this task's
+    # demos, beside 5x as many corpus episodes, so the 2-core budget goes to pretraining instead: a
+    # fine-tune with alpha 1 costs ~0.43 s a step, an RL-token-only step on cached embeddings ~0.12 s.
+    alpha: 0.0
+    steps: 1500  # paper: 2000-10000 on real robot data
+    flow_samples: 4  # used only with alpha > 0
     batch_size: 32
-    lr: 0.0001
+    lr: 0.0001  # the VLA's (alpha > 0)
     rl_token_lr: 0.0003
-    alpha: 1.0  # weight of L_vla (0 = VLA frozen, only the RL token trains)
     # Not set here (TrainConfig defaults): finetune_backbone (true) and rl_token_batch_size (0 = all).
-    # finetune_backbone: false trains the expert alone on cached backbone embeddings and
-    # rl_token_batch_size: 8 computes L_ro on 8 frames per batch: 257 s per task instead of ~670 s,
-    # but the base fell to ethernet 0.16 and charger 0.02 critical success (50 eval_base episodes).
+    # With alpha 1, finetune_backbone: false (the expert alone on cached backbone embeddings) and
+    # rl_token_batch_size: 8 ran 257 s per task instead of ~670 s, but on a base pretrained on the
+    # demos alone the fine-tuned base fell to ethernet 0.16 and charger 0.02 critical success.
     seed: 0
     log_every: 50
     progress: true

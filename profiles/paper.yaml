@@ -1,8 +1,9 @@
 # Closer to the paper's scale (days on 2 CPU cores; hours on a cluster, see docs/grid.md):
 #   dvc exp run --queue $(python -m rlt.profiles paper) && dvc queue start -j 1
 generate_demos: {episodes_critical: 200, episodes_full: 50}
-pretrain_vla: {train: {steps: 10000}}
-finetune_vla: {train: {steps: 5000}}
+generate_corpus: {episodes_critical: 500, episodes_full: 125}  # ~12 GB of images in memory
+pretrain_vla: {train: {steps: 30000}}
+finetune_vla: {train: {steps: 5000, alpha: 1.0}}  # the paper fine-tunes the VLA with its RL token
 eval_base: {episodes_full: 50}
 train_online:
   seeds: [0, 1, 2, 3, 4]

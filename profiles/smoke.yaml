@@ -1,10 +1,12 @@
 # Every stage for real on tiny settings (a few minutes on 2 cores):
 #   dvc exp run --temp $(python -m rlt.profiles smoke)
 generate_demos: {image_size: 32, episodes_critical: 2, episodes_full: 1, stats_episodes: 2}
+generate_corpus: {image_size: 32, episodes_critical: 1, episodes_full: 1}
 pretrain_vla:
   model: {image_size: 32, d_model: 32, n_layers: 1, n_heads: 2, expert_d_model: 32, expert_layers: 1,
           expert_heads: 2, stem_channels: 8, num_flow_steps: 2}
   train: {steps: 6, batch_size: 4, log_every: 2, progress: false}
+  threads: 1
 pretrain_resnet: {steps: 4, batch_size: 8, render_episodes: 0, eval_images: 16, eval_every: 2, log_every: 2,
                   model: {width: 8, image_size: 32}}
 finetune_vla:

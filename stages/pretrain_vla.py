@@ -7,12 +7,18 @@ Writes data/vla/base.pt, reports/vla/pretrain.json and reports/vla/pretrain_loss
 
 from __future__ import annotations
 
-from pathlib import Path
+import os
 
-import click
+# Before torch loads OpenMP: with `threads` > 1, idle threads sleep instead of spinning, so a
+# process beside this one slows it ~20 % instead of 2x or more (docs/speed.md, 2026-12-18).
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-from _common import load_params, require_files, write_history_csv, write_json
-from rlt.vla.recipes import PretrainConfig, run_pretrain
+from pathlib import Path  # noqa: E402
+
+import click  # noqa: E402
+
+from _common import load_params, require_files, write_history_csv, write_json  # noqa: E402
+from rlt.vla.recipes import PretrainConfig, run_pretrain  # noqa: E402
 
 
 @click.command()

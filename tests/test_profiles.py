@@ -12,6 +12,7 @@ from rlt.ablations import AblationsConfig
 from rlt.baselines.runner import BaselinesConfig
 from rlt.config import from_dict
 from rlt.data.collect import DemosConfig
+from rlt.data.corpus import CorpusConfig
 from rlt.eval.vla_eval import EvalBaseConfig
 from rlt.profiles import PROFILES_DIR, load_profile, merged, overrides
 from rlt.rl.online import TrainOnlineConfig, WarmupConfig
@@ -20,7 +21,7 @@ from rlt.rl_token.finetune import FinetuneConfig
 from rlt.vla.recipes import PretrainConfig
 
 ROOT = Path(__file__).resolve().parents[1]
-SECTIONS = {"generate_demos": DemosConfig, "pretrain_vla": PretrainConfig, "pretrain_resnet": ResNetPretrainConfig,
+SECTIONS = {"generate_demos": DemosConfig, "generate_corpus": CorpusConfig, "pretrain_vla": PretrainConfig, "pretrain_resnet": ResNetPretrainConfig,
             "finetune_vla": FinetuneConfig, "eval_base": EvalBaseConfig, "warmup": WarmupConfig,
             "train_online": TrainOnlineConfig, "ablations": AblationsConfig, "baselines": BaselinesConfig}
 PARAMS = yaml.safe_load((ROOT / "params.yaml").read_text())
