@@ -238,9 +238,13 @@ def test_connector_operator_aligns_before_it_descends(task):
     assert np.hypot(*(cmd.pos[:2] - hand[:2])) > 0.001  # and it goes sideways, toward the opening
 
 
-def test_screw_overload_strips():
-    """Engaged, then pushed with the drive's full force while turning: the head strips."""
+def test_screw_steady_press_while_turning_is_not_damage():
+    """Engaged, then pushed with the drive's full force while turning: the blocked push saturates
+    (~31 N) above the old 25 N limit and below OVERLOAD_FORCE, so the episode goes on (a chunk that
+    presses while it turns is not a failure before it ends); only harder impacts strip the head."""
     require_task("screw")
+    from rlt.envs.tasks.screw import OVERLOAD_FORCE
+
     env = make_env("screw", "critical", render=False)
     obs, _ = env.reset(seed=5001)
     tel = make_teleop(env, seed=5001)
@@ -250,16 +254,17 @@ def test_screw_overload_strips():
         obs, *_ = env.step(tel.act(obs))
     assert env.engaged
     a_axis = env.screw_axis()
-    info = {}
+    peak, turns0 = 0.0, env.task_state()["turns"]
     for _ in range(60):
         a = np.zeros(ACTION_DIM)
         a[6] = a[13] = 1.0
         a[7:10] = -a_axis  # full push along the screw axis
         a[10:13] = -0.5 * a_axis  # and turn
         _, _, terminated, _, info = env.step(a)
-        if terminated:
-            break
-    assert info["failure_reason"] == "stripped", info["failure_reason"]
+        peak = max(peak, env.press)
+        assert not terminated, info["failure_reason"]
+    assert 25.0 < peak < OVERLOAD_FORCE, peak
+    assert env.task_state()["turns"] > turns0  # it did turn the screw while pressing
 
 
 def _seated(task: str, seed: int = 5002):

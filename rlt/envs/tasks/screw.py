@@ -16,8 +16,9 @@ Difficulty (paper Sec. V-A):
 - keeping the bit engaged while turning: the bit only engages with >= 5 N of axial push
   (ENGAGE_FORCE) and the screw only follows the driver's rotation while it is pressed.
   Turning without pressing, or tilting or lifting the bit while turning, cams out; three
-  cam-outs strip the head, and so does pushing over 25 N while turning (OVERLOAD_FORCE: the
-  hand's drive can push ~30 N): both end the episode as "stripped".
+  cam-outs strip the head, and so does pushing over 35 N while turning (OVERLOAD_FORCE: above
+  the ~30 N that the hand's drive pushes with when blocked, so only an impact or a hard plunge
+  while turning crushes the recess, not a steady press): both end the episode as "stripped".
 - seeing it: the left wrist camera watches the head from ~10 cm, ~2.4 mm per pixel at 64 x 64,
   against a 0.2 mm radial clearance and a 0.3 mm rounded rim.
 
@@ -70,7 +71,10 @@ ENGAGE_LATERAL = 0.0004
 ENGAGE_HEIGHT = 0.0004
 ENGAGE_ANGLE = np.deg2rad(4.0)
 ENGAGE_FORCE = 5.0  # N of axial push needed for the bit to grip (and to turn the screw)
-OVERLOAD_FORCE = 25.0  # N: pushing harder than this while turning strips the head (damage)
+# N: pushing harder than this while turning strips the head (damage). Above the blocked push
+# (~30 N), as Ethernet's RIM_N: at 25 N a steady press saturated into a strip, so a chunk executed
+# open loop that pressed while turning failed before it ended (benchmarks/bc_ceiling.py).
+OVERLOAD_FORCE = 35.0
 CAMOUT_LATERAL = RECESS_R + 0.0004  # beyond this the tip has left the recess
 CAMOUT_HEIGHT = 0.0013  # tip lifted most of the way out of the recess
 CAMOUT_ANGLE = np.deg2rad(7.0)
@@ -216,10 +220,12 @@ class ScrewEnv(BimanualEnv):
         h = float(d @ a)
         return float(np.linalg.norm(d - h * a)), h
 
+    def driver_axis(self) -> np.ndarray:
+        return quat_rotate(self.body_quat("driver"), np.array([0.0, 0.0, 1.0]))
+
     def axis_error(self) -> float:
         """Angle (rad) between the driver axis and the screw axis."""
-        dz = quat_rotate(self.body_quat("driver"), np.array([0.0, 0.0, 1.0]))
-        return float(np.arccos(np.clip(dz @ self.screw_axis(), -1.0, 1.0)))
+        return float(np.arccos(np.clip(self.driver_axis() @ self.screw_axis(), -1.0, 1.0)))
 
     def driver_twist(self) -> float:
         """Driver rotation about the screw axis, in (-pi, pi] (unwrapped by the caller)."""
@@ -375,7 +381,10 @@ class ScrewEnv(BimanualEnv):
     def task_state(self) -> dict[str, float]:
         lateral, height = self.tip_in_screw()
         d = self.tip_offset()  # where the bit is, not just how far
+        # which way the driver must turn to align (world frame; |.| = sin of axis_error), not just how far
+        r = np.cross(self.driver_axis(), self.screw_axis())
         return {"tip_lateral": lateral, "tip_height": height, "tip_dx": float(d[0]), "tip_dy": float(d[1]),
+                "align_rx": float(r[0]), "align_ry": float(r[1]), "align_rz": float(r[2]),
                 "axis_error_deg": float(np.rad2deg(self.axis_error())),
                 "tilt_deg": float(np.rad2deg(self.tilt)), "depth": self.screw_depth(),
                 "turns": float(-self.data.qpos[self._hinge_adr] / (2 * np.pi)), "engaged": float(self.engaged),

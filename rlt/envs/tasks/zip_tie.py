@@ -297,9 +297,12 @@ class ZipTieEnv(BimanualEnv):
         tip = self.tip_in_slot_frame()
         length, through = self.threading()
         tilt = np.arccos(np.clip(self.slot_axis()[2], -1, 1))
+        root = self.tail_polyline()[0]  # where the free tail leaves the grip: a tilted tail wedges
+        ax = self.slot_axis()  # which way the slot leans, not just how far
         return {"tip_x": float(tip[0]), "tip_y": float(tip[1]), "tip_z": float(tip[2]),
+                "root_x": float(root[0]), "root_y": float(root[1]), "root_z": float(root[2]),
                 "threaded": float(length if through else 0.0), "slot_tilt": float(tilt),
-                "locked": float(self.locked)}
+                "slot_ax": float(ax[0]), "slot_ay": float(ax[1]), "locked": float(self.locked)}
 
 
 class ZipTieTeleop(Teleoperator):
