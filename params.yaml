@@ -69,9 +69,10 @@ finetune_vla:  # rlt.rl_token.finetune.FinetuneConfig (per task; Alg. 1 lines 1-
   rl_token: {}  # rlt.rl_token.model.RLTokenConfig overrides (defaults: 2+2 layers, width 128, context dropout 0.9)
   train:
     # alpha 0: the VLA stays the pretrained generalist and only the RL token trains (the paper's
-    # fine-tuning of the VLA is optional, Alg. 1 line 2). Its pretraining already holds this task's
-    # demos, beside 5x as many corpus episodes, so the 2-core budget goes to pretraining instead: a
-    # fine-tune with alpha 1 costs ~0.43 s a step, an RL-token-only step on cached embeddings ~0.12 s.
+    # fine-tuning of the VLA is optional, Alg. 1 line 2), to put the 2-core budget into pretraining:
+    # a fine-tune step with alpha 1 costs ~0.43 s, an RL-token-only step on cached embeddings ~0.12 s.
+    # It costs success: the generalist seated Ethernet 0/20, fine-tuned on Ethernet's demos + corpus
+    # with alpha 1 (2000 steps at lr 3e-4) 3/20 (docs/findings.md, 2026-12-18, night).
     alpha: 0.0
     steps: 1500  # paper: 2000-10000 on real robot data
     flow_samples: 4  # used only with alpha > 0
