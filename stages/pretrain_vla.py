@@ -13,12 +13,12 @@ import os
 # process beside this one slows it ~20 % instead of 2x or more (docs/speed.md, 2026-12-18).
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-from pathlib import Path
+from pathlib import Path  # noqa: E402
 
-import click
+import click  # noqa: E402
 
-from _common import load_params, require_files, write_history_csv, write_json
-from rlt.vla.recipes import PretrainConfig, run_pretrain
+from _common import load_params, require_files, write_history_csv, write_json  # noqa: E402
+from rlt.vla.recipes import PretrainConfig, run_pretrain  # noqa: E402
 
 
 @click.command()
