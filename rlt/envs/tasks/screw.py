@@ -17,8 +17,9 @@ Difficulty (paper Sec. V-A):
   (ENGAGE_FORCE) and the screw only follows the driver's rotation while it is pressed.
   Turning without pressing, or tilting or lifting the bit while turning, cams out; three
   cam-outs strip the head, and so does pushing over 35 N while turning (OVERLOAD_FORCE: above
-  the ~30 N that the hand's drive pushes with when blocked, so only an impact or a hard plunge
-  while turning crushes the recess, not a steady press): both end the episode as "stripped".
+  the ~31 N that the hand's drive pushes with when blocked, below the ~38 N of a full-speed
+  plunge's impact, so a steady press while turning is not damage): both end the episode as
+  "stripped".
 - seeing it: the left wrist camera watches the head from ~10 cm, ~2.4 mm per pixel at 64 x 64,
   against a 0.2 mm radial clearance and a 0.3 mm rounded rim.
 
