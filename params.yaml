@@ -24,7 +24,8 @@ generate_demos:  # rlt.data.collect.DemosConfig
 # generalist's pretraining (pi0.6's broad robot data in miniature; the paper's per-task demos are
 # 1-10 hours, these 200 + 50 episodes per task are ~10-20 min of robot time). On Ethernet, 200
 # critical corpus episodes beside the 50 demos took a single-task VLA from 3/20 to 7/20 critical
-# successes on eval_base's first 20 seeds, 11/50 on all 50 (docs/findings.md, 2026-12-18).
+# successes on eval_base's first 20 seeds, 11/50 on all 50 (docs/findings.md, 2026-12-18). The
+# four-task generalist below, pretrained on all of it, did not: 0/50, 0/50, 0/50, 1/50 (night).
 generate_corpus:  # rlt.data.corpus.CorpusConfig: the pretraining corpus (stands in for pi0.6's broad robot data)
   tasks: [ethernet, charger, screw, zip_tie]  # dvc.yaml foreach runs one stage per task
   seed: 0  # its own seed stream ("corpus"): never the demos' or the statistics' episodes
