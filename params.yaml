@@ -71,7 +71,7 @@ finetune_vla:  # rlt.rl_token.finetune.FinetuneConfig (per task; Alg. 1 lines 1-
   train:
     # alpha 0: the VLA stays the pretrained generalist and only the RL token trains (the paper's
     # fine-tuning of the VLA is optional, Alg. 1 line 2), to put the 2-core budget into pretraining:
-    # a fine-tune step with alpha 1 costs ~0.43 s, an RL-token-only step on cached embeddings ~0.12 s.
+    # a fine-tune step with alpha 1 costs ~0.43 s, an RL-token-only step on cached embeddings ~0.15 s.
     # On Ethernet (20 episodes each) the generalist seated 0/20, fine-tuned with alpha 1 on the demos
     # 0-1/20 (1500 steps, lr 1e-4 / 3e-4), on demos + corpus 3/20 (2000 steps, lr 3e-4): within
     # chance of each other (docs/findings.md, 2026-12-18, night).

@@ -1,7 +1,8 @@
 # Closer to the paper's scale (days on 2 CPU cores; hours on a cluster, see docs/grid.md):
 #   dvc exp run --queue $(python -m rlt.profiles paper) && dvc queue start -j 1
 generate_demos: {episodes_critical: 200, episodes_full: 50}
-generate_corpus: {episodes_critical: 500, episodes_full: 125}  # ~12 GB of images in memory
+# 2.5x the default corpus's 119,751 image frames: ~11 GB as uint8 in pretraining's memory
+generate_corpus: {episodes_critical: 500, episodes_full: 125}
 pretrain_vla: {train: {steps: 30000}}
 finetune_vla: {train: {steps: 5000, alpha: 1.0}}  # the paper fine-tunes the VLA with its RL token
 eval_base: {episodes_full: 50}

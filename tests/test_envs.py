@@ -224,8 +224,7 @@ def test_connector_operator_aligns_before_it_descends(task):
         assert not (terminated or truncated), info
     # Move the opening so that the tip (centre) is `offset` off its axis; what the operator reads moves with it.
     yaw = env.port_yaw if task == "ethernet" else env.socket_yaw
-    tips = ["plug_tip"] if task == "ethernet" else ["prong0_tip", "prong1_tip"]
-    centre = np.mean([env.site_pos(t)[:2] for t in tips], axis=0)
+    centre = np.asarray(getattr(env, attr)) + probes.opening_offset(env)  # the tip (centre), world xy
     xy = centre - np.array([np.cos(yaw), np.sin(yaw)]) * offset
     setattr(env, attr, xy)
     env.model.body_pos[env.model.body(body).id, :2] = xy
@@ -238,13 +237,9 @@ def test_connector_operator_aligns_before_it_descends(task):
     assert np.hypot(*(cmd.pos[:2] - hand[:2])) > 0.001  # and it goes sideways, toward the opening
 
 
-def test_screw_steady_press_while_turning_is_not_damage():
-    """Engaged, then pushed with the drive's full force while turning: the blocked push saturates
-    (~31 N) above the old 25 N limit and below OVERLOAD_FORCE, so the episode goes on (a chunk that
-    presses while it turns is not a failure before it ends); only harder impacts strip the head."""
-    require_task("screw")
-    from rlt.envs.tasks.screw import OVERLOAD_FORCE
-
+def _screw_press_while_turning(steps: int = 60):
+    """Engaged by the operator, then pushed with the drive's full force while turning:
+    (peak low-passed push, turns gained, the last info)."""
     env = make_env("screw", "critical", render=False)
     obs, _ = env.reset(seed=5001)
     tel = make_teleop(env, seed=5001)
@@ -254,17 +249,33 @@ def test_screw_steady_press_while_turning_is_not_damage():
         obs, *_ = env.step(tel.act(obs))
     assert env.engaged
     a_axis = env.screw_axis()
-    peak, turns0 = 0.0, env.task_state()["turns"]
-    for _ in range(60):
+    peak, turns0, info = 0.0, env.task_state()["turns"], {}
+    for _ in range(steps):
         a = np.zeros(ACTION_DIM)
         a[6] = a[13] = 1.0
         a[7:10] = -a_axis  # full push along the screw axis
         a[10:13] = -0.5 * a_axis  # and turn
         _, _, terminated, _, info = env.step(a)
         peak = max(peak, env.press)
-        assert not terminated, info["failure_reason"]
-    assert 25.0 < peak < OVERLOAD_FORCE, peak
-    assert env.task_state()["turns"] > turns0  # it did turn the screw while pressing
+        if terminated:
+            break
+    return peak, env.task_state()["turns"] - turns0, info
+
+
+def test_screw_steady_press_while_turning_is_not_damage(monkeypatch):
+    """The blocked push saturates (~31 N) above the old 25 N limit and below OVERLOAD_FORCE, so the
+    episode goes on (a chunk that presses while it turns is not a failure before it ends); with the
+    limit put under that push, the same press strips the head (the overload check still works)."""
+    require_task("screw")
+    from rlt.envs.tasks import screw
+
+    peak, turned, info = _screw_press_while_turning()
+    assert info["failure_reason"] is None, info["failure_reason"]
+    assert 25.0 < peak < screw.OVERLOAD_FORCE, peak
+    assert turned > 0  # it did turn the screw while pressing
+    monkeypatch.setattr(screw, "OVERLOAD_FORCE", 25.0)
+    _, _, info = _screw_press_while_turning()
+    assert info["failure_reason"] == "stripped", info["failure_reason"]
 
 
 def _seated(task: str, seed: int = 5002):

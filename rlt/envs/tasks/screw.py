@@ -73,7 +73,7 @@ ENGAGE_HEIGHT = 0.0004
 ENGAGE_ANGLE = np.deg2rad(4.0)
 ENGAGE_FORCE = 5.0  # N of axial push needed for the bit to grip (and to turn the screw)
 # N: pushing harder than this while turning strips the head (damage). Above the blocked push
-# (~30 N), as Ethernet's RIM_N: at 25 N a steady press saturated into a strip, so a chunk executed
+# (~31 N), as Ethernet's RIM_N: at 25 N a steady press saturated into a strip, so a chunk executed
 # open loop that pressed while turning failed before it ended (benchmarks/bc_ceiling.py).
 OVERLOAD_FORCE = 35.0
 CAMOUT_LATERAL = RECESS_R + 0.0004  # beyond this the tip has left the recess

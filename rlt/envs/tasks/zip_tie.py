@@ -294,11 +294,11 @@ class ZipTieEnv(BimanualEnv):
         return None
 
     def task_state(self) -> dict[str, float]:
-        tip = self.tip_in_slot_frame()
+        poly = self.tail_polyline()
+        tip, root = poly[-1], poly[0]  # root: where the free tail leaves the grip (a tilted tail wedges)
         length, through = self.threading()
-        tilt = np.arccos(np.clip(self.slot_axis()[2], -1, 1))
-        root = self.tail_polyline()[0]  # where the free tail leaves the grip: a tilted tail wedges
         ax = self.slot_axis()  # which way the slot leans, not just how far
+        tilt = np.arccos(np.clip(ax[2], -1, 1))
         return {"tip_x": float(tip[0]), "tip_y": float(tip[1]), "tip_z": float(tip[2]),
                 "root_x": float(root[0]), "root_y": float(root[1]), "root_z": float(root[2]),
                 "threaded": float(length if through else 0.0), "slot_tilt": float(tilt),
