@@ -3,7 +3,7 @@ privileged state, no cameras.
 
     python benchmarks/bc_ceiling.py --task ethernet [--demos 200] [--label executed] [--dart 0]
         [--dagger-rounds 0] [--steps 6000]
-        [--execute 1,5,10] [--episodes 20] [--seed-set tuning]
+        [--execute 1,5,10] [--episodes 20] [--seed-set tuning] [--noise tip_x=0.0005 ...]
 
 It records `--demos` successful critical-phase teleop episodes (unrendered, demo seeds from
 7,000,000: no reported number uses them), trains an MLP (3 x 512) by MSE to map proprio + the
@@ -12,6 +12,11 @@ next H = 50 actions, and evaluates it from the critical reset, executing `--exec
 chunk open loop before re-planning. A VLA sees less than this policy does and learns from fewer
 demos, so when this ceiling is low at the base's re-planning cadence (C = 10) the base's failure
 is in the data or the task, not in its cameras or training (docs/findings.md, issue 18).
+
+`--noise KEY=STD` (repeatable) adds Gaussian noise of that std to a `task_state` feature in the
+evaluation (training stays clean), drawn afresh at every re-plan or once per episode
+(`--noise-per`): a stand-in for a camera that reads the state that well, to ask how precisely a
+policy must see the fit to succeed.
 """
 
 from __future__ import annotations
@@ -32,20 +37,32 @@ H = 50  # the VLA's chunk length: the same targets it is trained on
 DEMO_SEED0 = 7_000_000
 
 
-def features(env, obs) -> np.ndarray:
-    return np.concatenate([obs["proprio"], list(env.task_state().values())]).astype(np.float32)
+def features(env, obs, noise: dict[str, float] | None = None) -> np.ndarray:
+    """Proprio + task_state, with `noise` (key -> offset) added to the task_state features."""
+    state = env.task_state()
+    for key, offset in (noise or {}).items():
+        state[key] += offset
+    return np.concatenate([obs["proprio"], list(state.values())]).astype(np.float32)
 
 
 class ChunkExecutor:
     """Runs `policy` as the base does: the first `execute` steps of each chunk open loop, then re-plan."""
 
-    def __init__(self, policy, execute: int):
-        self.policy, self.execute = policy, execute
+    def __init__(self, policy, execute: int, noise: dict[str, float] | None = None, seed: int = 0,
+                 noise_per: str = "replan"):
+        self.policy, self.execute, self.noise, self.noise_per = policy, execute, noise or {}, noise_per
+        self.rng = np.random.default_rng(seed)
+        self.offset = self.draw()  # noise_per "episode": one misreading held for the whole episode
         self.chunk, self.k = None, execute
+
+    def draw(self) -> dict[str, float]:
+        return {key: float(self.rng.normal(0.0, std)) for key, std in self.noise.items()}
 
     def __call__(self, env, obs) -> np.ndarray:
         if self.k >= self.execute:
-            self.chunk, self.k = self.policy(features(env, obs)), 0
+            if self.noise_per == "replan":
+                self.offset = self.draw()
+            self.chunk, self.k = self.policy(features(env, obs, self.offset)), 0
         self.k += 1
         return self.chunk[self.k - 1]
 
@@ -142,12 +159,13 @@ def train(x, y, m, steps: int, seed: int = 0):
     return policy, loss.item()
 
 
-def evaluate(env, policy, seeds: list[int], execute: int) -> tuple[collections.Counter, dict]:
+def evaluate(env, policy, seeds: list[int], execute: int, noise: dict[str, float] | None = None,
+             noise_per: str = "replan") -> tuple[collections.Counter, dict]:
     """Outcome counts, and per outcome the median final `task_state` (where those episodes ended)."""
     ends, final = collections.Counter(), collections.defaultdict(list)
     for s in seeds:
         obs, info = env.reset(seed=s)
-        run = ChunkExecutor(policy, execute)
+        run = ChunkExecutor(policy, execute, noise, seed=s, noise_per=noise_per)
         while True:
             obs, _, terminated, truncated, info = env.step(run(env, obs))
             if terminated or truncated:
@@ -171,12 +189,29 @@ def evaluate(env, policy, seeds: list[int], execute: int) -> tuple[collections.C
 @click.option("--execute", default="1,5,10", show_default=True, help="Open-loop chunk prefixes to evaluate.")
 @click.option("--episodes", default=20, show_default=True, help="Evaluation episodes per prefix.")
 @click.option("--seed-set", default="tuning", show_default=True, type=click.Choice(EVAL_SEED_SETS))
-def main(task, demos, label, dart, dagger_rounds, dagger_episodes, steps, execute, episodes, seed_set):
+@click.option("--noise", "noise_specs", multiple=True, metavar="KEY=STD",
+              help="Evaluation-time Gaussian noise on a task_state feature (repeatable).")
+@click.option("--noise-per", default="replan", show_default=True, type=click.Choice(["replan", "episode"]),
+              help="Draw the noise afresh at every re-plan, or once per episode (a steady misreading).")
+def main(task, demos, label, dart, dagger_rounds, dagger_episodes, steps, execute, episodes, seed_set, noise_specs,
+         noise_per):
     torch.set_num_threads(1)
     prefixes = [int(e) for e in execute.split(",")]
     if any(not 1 <= e <= H for e in prefixes):
         raise click.BadParameter(f"each prefix must be in [1, {H}], got {execute}", param_hint="--execute")
     env = make_env(task, "critical", render=False)
+    env.reset(seed=0)
+    keys = list(env.task_state())  # task_state needs a reset scene
+    noise = {}
+    for spec in noise_specs:
+        key, _, std = spec.partition("=")
+        try:
+            noise[key] = float(std)
+        except ValueError:
+            raise click.BadParameter(f"{spec!r} is not KEY=STD", param_hint="--noise") from None
+        if key not in keys or noise[key] < 0:
+            raise click.BadParameter(f"{key!r}: not a task_state key of {task} ({keys}) "
+                                     f"or a negative std", param_hint="--noise")
     t0 = time.time()
     x, y, m = record(env, demos, label, dart)
     t1 = time.time()
@@ -185,11 +220,11 @@ def main(task, demos, label, dart, dagger_rounds, dagger_episodes, steps, execut
         dx, dy, dm = dagger_round(env, policy, dagger_episodes, max(prefixes), label, 8_000_000 + r * dagger_episodes)
         x, y, m = np.concatenate([x, dx]), np.concatenate([y, dy]), np.concatenate([m, dm])
         policy, loss = train(x, y, m, steps)
-    print(f"{task}: {demos} demos ({len(x)} frames, {t1 - t0:.0f} s), label {label}, DART {dart}, {dagger_rounds} DAgger rounds x {dagger_episodes}, {steps} steps "
+    print(f"{task}: {demos} demos ({len(x)} frames, {t1 - t0:.0f} s), label {label}, DART {dart}, {dagger_rounds} DAgger rounds x {dagger_episodes}, {steps} steps, noise {noise} per {noise_per} "
           f"({time.time() - t1:.0f} s, final loss {loss:.3f}), CPU {torch.backends.cpu.get_cpu_capability()}")
     seeds = evaluation_seeds("critical", episodes, seed_set)
     for e in prefixes:
-        ends, final = evaluate(env, policy, seeds, e)
+        ends, final = evaluate(env, policy, seeds, e, noise, noise_per)
         print(f"  execute {e:>2}: {ends['success']}/{episodes} success  {dict(ends.most_common())}", flush=True)
         for outcome, state in final.items():
             if outcome != "success":

@@ -11,7 +11,7 @@ from rlt.rl_token.train import finetune_with_rl_token
 from rlt.vla.checkpoint import load_vla, save_vla, vla_hash
 from rlt.vla.dataset import ChunkDataset, collate_chunks
 from rlt.vla.model import ACTION_DIM, CAMERAS, PROPRIO_DIM, VLA, VLAConfig
-from rlt.vla.policy import VLAPolicy
+from rlt.vla.policy import VLAPolicy, obs_to_batch
 from rlt.vla.train import TrainConfig, lr_factor, pretrain
 
 torch.set_num_threads(1)
@@ -195,6 +195,24 @@ def test_policy_replans_every_prefix():
     a = pol.act(obs, "x")
     pol.reset(seed=3)
     np.testing.assert_array_equal(a, pol.act(obs, "x"))
+
+
+def test_policy_noise_scale_is_a_temperature():
+    """Scale 0 integrates from x_1 = 0: one chunk per observation whatever the seed; the chunk of
+    scale s is the one sampled from s times the same noise."""
+    vla = tiny_vla()
+    obs = {c: np.zeros((32, 32, 3), np.uint8) for c in CAMERAS}
+    obs["proprio"] = np.zeros(28, np.float32)
+    cold = [VLAPolicy(vla, seed=s, noise_scale=0.0).reference_chunk(obs, "x") for s in (0, 1)]
+    np.testing.assert_array_equal(cold[0], cold[1])
+    warm = VLAPolicy(vla, seed=0).reference_chunk(obs, "x")
+    assert not np.allclose(warm, cold[0])
+    half = VLAPolicy(vla, seed=0, noise_scale=0.5)
+    noise = 0.5 * torch.randn(1, 50, ACTION_DIM, generator=torch.Generator().manual_seed(0))
+    np.testing.assert_allclose(half.reference_chunk(obs, "x"), vla.sample_chunk(obs_to_batch(obs, "x"), noise=noise)[0].numpy(),
+                               atol=1e-6)
+    with pytest.raises(ValueError, match="noise_scale"):
+        VLAPolicy(vla, noise_scale=-1.0)
 
 
 def test_flow_samples_repeat_each_frame_with_its_own_draws():

@@ -65,7 +65,7 @@ class _Callback:
 
 
 def _worker(args) -> list[dict]:
-    vla_path, task, setting, seeds, execute_steps, labels, done = args
+    vla_path, task, setting, seeds, execute_steps, noise_scale, labels, done = args
     import torch
 
     from rlt.vla.checkpoint import load_vla
@@ -74,7 +74,8 @@ def _worker(args) -> list[dict]:
     torch.set_num_threads(1)
     vla = load_vla(vla_path, device="cpu")
     env = make_env(task, setting, image_size=vla.config.image_size, render=False)
-    policy = RenderOnReplan(VLAPolicy(vla, execute_steps=execute_steps, instruction=env.instruction), env)
+    policy = RenderOnReplan(VLAPolicy(vla, execute_steps=execute_steps, instruction=env.instruction,
+                                        noise_scale=noise_scale), env)
     with torch.no_grad():
         rows = evaluate(env, policy, seeds, progress=done.put if done is not None else None, **labels)
     env.close()
@@ -82,20 +83,22 @@ def _worker(args) -> list[dict]:
 
 
 def evaluate_vla(vla_path: str, task: str, setting: str, n_episodes: int, execute_steps: int = 10,
-                 workers: int = 2, method: str = "base", progress: Callable[[dict], None] | None = None) -> list[dict]:
+                 workers: int = 2, method: str = "base", progress: Callable[[dict], None] | None = None,
+                 noise_scale: float = 1.0) -> list[dict]:
     """Per-episode rows of the VLA at `vla_path` on `n_episodes` fixed evaluation seeds;
-    `progress(row)` is called as each episode ends (from this process, whichever worker ran it)."""
+    `progress(row)` is called as each episode ends (from this process, whichever worker ran it).
+    `noise_scale` is the policy's flow-noise temperature (VLAPolicy)."""
     seeds = evaluation_seeds(setting, n_episodes)  # the seeds RLT's final round uses too
     labels = {"task": task, "method": method, "setting": setting}
     shards = [seeds[i::workers] for i in range(workers) if seeds[i::workers]]
     if len(shards) <= 1:
         done = _Callback(progress) if progress else None
-        parts = [_worker((str(vla_path), task, setting, s, execute_steps, labels, done)) for s in shards]
+        parts = [_worker((str(vla_path), task, setting, s, execute_steps, noise_scale, labels, done)) for s in shards]
     else:
         ctx = mp.get_context("spawn")
         with ctx.Manager() as manager, ctx.Pool(len(shards)) as pool:
             done = manager.Queue() if progress else None
-            jobs = [(str(vla_path), task, setting, s, execute_steps, labels, done) for s in shards]
+            jobs = [(str(vla_path), task, setting, s, execute_steps, noise_scale, labels, done) for s in shards]
             result = pool.map_async(_worker, jobs)
             while progress and not result.ready():
                 try:

@@ -24,14 +24,19 @@ class VLAPolicy:
     """Keeps the current chunk, executes its first `execute_steps` actions open loop, then re-plans.
 
     Flow noise comes from the policy's own generator (seeded by `seed`, re-seeded by `reset(seed)`),
-    so a rollout is reproducible.
+    so a rollout is reproducible. `noise_scale` multiplies the initial flow noise x_1 (a sampling
+    temperature: 1 samples the learned chunk distribution, as pi0; 0 integrates from x_1 = 0, one
+    fixed chunk per observation).
     """
 
     def __init__(self, vla: VLA, execute_steps: int = 20, num_flow_steps: int | None = None, seed: int = 0,
-                 instruction: str = ""):
+                 instruction: str = "", noise_scale: float = 1.0):
         if not 1 <= execute_steps <= vla.config.chunk_size:
             raise ValueError(f"execute_steps must be in [1, {vla.config.chunk_size}], got {execute_steps}")
+        if not noise_scale >= 0:
+            raise ValueError(f"noise_scale must be >= 0, got {noise_scale}")
         self.vla = vla.eval()
+        self.noise_scale = float(noise_scale)
         self.execute_steps = execute_steps
         self.num_flow_steps = num_flow_steps
         self.generator = torch.Generator().manual_seed(seed)
@@ -48,7 +53,7 @@ class VLAPolicy:
 
     def sample_noise(self) -> torch.Tensor:
         c = self.vla.config
-        return torch.randn(1, c.chunk_size, c.action_dim, generator=self.generator)
+        return self.noise_scale * torch.randn(1, c.chunk_size, c.action_dim, generator=self.generator)
 
     def reference_chunk(self, obs, instruction: str, noise: torch.Tensor | None = None) -> np.ndarray:
         """The full VLA chunk (H, action_dim) float32 for this observation (RL's reference actions)."""

@@ -1,0 +1,112 @@
+"""A single-task VLA from scratch, end to end: record its data, train it, evaluate it as eval_base.
+
+    python benchmarks/vla_single_task.py --task ethernet --out /tmp/vla_eth [--demos 40,10]
+        [--corpus 200,0] [--steps 5000] [--lr 1e-3] [--flow-samples 4] [--episodes 20]
+        [--model image_size=64 ...] [--threads 1]
+
+The measurement behind the base-VLA levers of issue 18 (docs/findings.md): the task's demos
+(`generate_demos`, critical,full counts) and a DART-free operator corpus (`generate_corpus`) are
+recorded under `--out` (reused when present), a VLA is pretrained on them from scratch
+(`rlt.vla.recipes.run_pretrain`, one task), and evaluated from the critical reset on the first
+`--episodes` of eval_base's fixed seeds, re-planning every C = 10 steps (`evaluate_vla`). Everything
+else is the code on disk, so a lever in the environment (cameras, operator) is measured by running
+this in a worktree that has it; `--model KEY=VALUE` overrides `VLAConfig` for levers in the model.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import time
+from pathlib import Path
+
+import click
+import torch
+import yaml
+
+from rlt.data.collect import DartConfig, DemosConfig, generate_demos
+from rlt.data.corpus import CorpusConfig, generate_corpus
+from rlt.envs.registry import TASKS
+from rlt.eval.vla_eval import evaluate_vla
+from rlt.vla.model import VLAConfig
+from rlt.vla.recipes import PretrainConfig, run_pretrain
+from rlt.vla.train import TrainConfig
+
+
+def pair(value: str, name: str) -> tuple[int, int]:
+    try:
+        a, b = (int(v) for v in value.split(","))
+    except ValueError:
+        raise click.BadParameter(f"{value!r} is not CRITICAL,FULL", param_hint=name) from None
+    if a < 0 or b < 0:
+        raise click.BadParameter(f"{value!r}: counts must be >= 0", param_hint=name)
+    return a, b
+
+
+@click.command()
+@click.option("--task", default="ethernet", show_default=True, type=click.Choice(sorted(TASKS)))
+@click.option("--out", required=True, type=click.Path(file_okay=False), help="Data, checkpoint and results go here.")
+@click.option("--demos", default="40,10", show_default=True, help="Demo episodes: critical,full.")
+@click.option("--corpus", default="200,0", show_default=True, help="Corpus episodes: critical,full (0,0: none).")
+@click.option("--image-size", default=64, show_default=True, help="Camera image side for the data and the model.")
+@click.option("--steps", default=5000, show_default=True)
+@click.option("--lr", default=1e-3, show_default=True)
+@click.option("--flow-samples", default=4, show_default=True)
+@click.option("--model", "model_specs", multiple=True, metavar="KEY=VALUE", help="VLAConfig override (repeatable).")
+@click.option("--episodes", default=20, show_default=True, help="Critical-phase evaluation episodes (eval_base's seeds).")
+@click.option("--noise-scales", default="1", show_default=True,
+              help="Flow-noise temperatures to evaluate at (comma-separated; VLAPolicy.noise_scale).")
+@click.option("--threads", default=1, show_default=True, help="Torch threads for training.")
+@click.option("--workers", default=1, show_default=True, help="Processes for recording and evaluation.")
+def main(task, out, demos, corpus, image_size, steps, lr, flow_samples, model_specs, episodes, noise_scales,
+         threads, workers):
+    demos, corpus = pair(demos, "--demos"), pair(corpus, "--corpus")
+    scales = [float(s) for s in noise_scales.split(",")]
+    model = {"image_size": image_size}
+    for spec in model_specs:
+        key, _, value = spec.partition("=")
+        model[key] = yaml.safe_load(value)
+    try:
+        VLAConfig.from_dict(model)
+    except (TypeError, ValueError) as e:
+        raise click.BadParameter(str(e), param_hint="--model") from None
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    timings = {}  # of this invocation (0 where the data were there already)
+    t0 = time.perf_counter()
+    if not (out / "demos" / task).exists():
+        generate_demos(task, DemosConfig(tasks=(task,), image_size=image_size, episodes_critical=demos[0],
+                                         episodes_full=demos[1], stats_episodes=1, workers=workers), out / "demos" / task)
+    timings["demos_s"] = round(time.perf_counter() - t0, 1)
+    use_corpus = sum(corpus) > 0
+    if use_corpus and not (out / "corpus" / task).exists():
+        generate_corpus(task, CorpusConfig(tasks=(task,), image_size=image_size, episodes_critical=corpus[0],
+                                           episodes_full=corpus[1], dart=DartConfig(noise_std=0.0),
+                                           workers=workers), out / "corpus" / task)
+    timings["corpus_s"] = round(time.perf_counter() - t0 - timings["demos_s"], 1)
+    cfg = PretrainConfig(tasks=(task,), use_corpus=use_corpus, model=VLAConfig.from_dict(model), threads=threads,
+                         train=TrainConfig(steps=steps, lr=lr, flow_samples=flow_samples, progress=False))
+    t1 = time.perf_counter()
+    if (out / "train.json").exists():  # trained already: evaluate again (e.g. at other temperatures)
+        report = json.loads((out / "train.json").read_text())
+    else:
+        report, _ = run_pretrain(cfg, out / "demos", out / "vla.pt", corpus_root=out / "corpus")
+        report["train_s"] = round(time.perf_counter() - t1, 1)
+        report["args"] = {"demos": demos, "corpus": corpus, "model": model, "steps": steps, "lr": lr,
+                          "flow_samples": flow_samples}
+        (out / "train.json").write_text(json.dumps(report, indent=1))
+    for scale in scales:
+        t2 = time.perf_counter()
+        rows = evaluate_vla(str(out / "vla.pt"), task, "critical", episodes, workers=workers, noise_scale=scale)
+        ends = collections.Counter(r["outcome"] for r in rows)
+        result = {"task": task, **report["args"], "frames": report["frames"], "loss_final": report["loss_final"],
+                  "noise_scale": scale, "success": ends["success"], "episodes": episodes,
+                  "ends": dict(ends.most_common()), "cpu": torch.backends.cpu.get_cpu_capability(),
+                  **timings, "train_s": report.get("train_s"), "eval_s": round(time.perf_counter() - t2, 1)}
+        with open(out / "results.jsonl", "a") as f:
+            f.write(json.dumps(result) + "\n")
+        print(json.dumps(result), flush=True)
+
+
+if __name__ == "__main__":
+    main()
