@@ -1,8 +1,8 @@
 """A single-task VLA from scratch, end to end: record its data, train it, evaluate it as eval_base.
 
     python benchmarks/vla_single_task.py --task ethernet --out /tmp/vla_eth [--demos 40,10]
-        [--corpus 200,0] [--steps 5000] [--lr 1e-3] [--flow-samples 4] [--episodes 20]
-        [--model image_size=64 ...] [--threads 1]
+        [--corpus 200,0] [--corpus-stride 2] [--steps 5000] [--lr 1e-3] [--flow-samples 4] [--episodes 20]
+        [--model patch_size=2 ...] [--noise-scales 1,0] [--threads 1] [--workers 1]
 
 The measurement behind the base-VLA levers of issue 18 (docs/findings.md): the task's demos
 (`generate_demos`, critical,full counts) and a DART-free operator corpus (`generate_corpus`) are
@@ -10,7 +10,10 @@ recorded under `--out` (reused when present), a VLA is pretrained on them from s
 (`rlt.vla.recipes.run_pretrain`, one task), and evaluated from the critical reset on the first
 `--episodes` of eval_base's fixed seeds, re-planning every C = 10 steps (`evaluate_vla`). Everything
 else is the code on disk, so a lever in the environment (cameras, operator) is measured by running
-this in a worktree that has it; `--model KEY=VALUE` overrides `VLAConfig` for levers in the model.
+this in a worktree that has it (with PYTHONPATH at the worktree: an editable install resolves `rlt`
+to the main checkout); `--model KEY=VALUE` overrides `VLAConfig` for levers in the model. A second
+call with the same `--out` reuses the data and the trained VLA and evaluates again, e.g. at other
+flow-noise temperatures (`--noise-scales`); every evaluation appends a line to `results.jsonl`.
 """
 
 from __future__ import annotations
@@ -48,6 +51,7 @@ def pair(value: str, name: str) -> tuple[int, int]:
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Data, checkpoint and results go here.")
 @click.option("--demos", default="40,10", show_default=True, help="Demo episodes: critical,full.")
 @click.option("--corpus", default="200,0", show_default=True, help="Corpus episodes: critical,full (0,0: none).")
+@click.option("--corpus-stride", default=2, show_default=True, help="Corpus cameras on every this-many-th frame.")
 @click.option("--image-size", default=64, show_default=True, help="Camera image side for the data and the model.")
 @click.option("--steps", default=5000, show_default=True)
 @click.option("--lr", default=1e-3, show_default=True)
@@ -58,7 +62,7 @@ def pair(value: str, name: str) -> tuple[int, int]:
               help="Flow-noise temperatures to evaluate at (comma-separated; VLAPolicy.noise_scale).")
 @click.option("--threads", default=1, show_default=True, help="Torch threads for training.")
 @click.option("--workers", default=1, show_default=True, help="Processes for recording and evaluation.")
-def main(task, out, demos, corpus, image_size, steps, lr, flow_samples, model_specs, episodes, noise_scales,
+def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, flow_samples, model_specs, episodes, noise_scales,
          threads, workers):
     demos, corpus = pair(demos, "--demos"), pair(corpus, "--corpus")
     scales = [float(s) for s in noise_scales.split(",")]
@@ -81,7 +85,7 @@ def main(task, out, demos, corpus, image_size, steps, lr, flow_samples, model_sp
     use_corpus = sum(corpus) > 0
     if use_corpus and not (out / "corpus" / task).exists():
         generate_corpus(task, CorpusConfig(tasks=(task,), image_size=image_size, episodes_critical=corpus[0],
-                                           episodes_full=corpus[1], dart=DartConfig(noise_std=0.0),
+                                           episodes_full=corpus[1], dart=DartConfig(noise_std=0.0), image_stride=corpus_stride,
                                            workers=workers), out / "corpus" / task)
     timings["corpus_s"] = round(time.perf_counter() - t0 - timings["demos_s"], 1)
     cfg = PretrainConfig(tasks=(task,), use_corpus=use_corpus, model=VLAConfig.from_dict(model), threads=threads,
@@ -92,7 +96,7 @@ def main(task, out, demos, corpus, image_size, steps, lr, flow_samples, model_sp
     else:
         report, _ = run_pretrain(cfg, out / "demos", out / "vla.pt", corpus_root=out / "corpus")
         report["train_s"] = round(time.perf_counter() - t1, 1)
-        report["args"] = {"demos": demos, "corpus": corpus, "model": model, "steps": steps, "lr": lr,
+        report["args"] = {"demos": demos, "corpus": corpus, "corpus_stride": corpus_stride, "model": model, "steps": steps, "lr": lr,
                           "flow_samples": flow_samples}
         (out / "train.json").write_text(json.dumps(report, indent=1))
     for scale in scales:
