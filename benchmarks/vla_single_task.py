@@ -65,7 +65,13 @@ def pair(value: str, name: str) -> tuple[int, int]:
 def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, flow_samples, model_specs, episodes, noise_scales,
          threads, workers):
     demos, corpus = pair(demos, "--demos"), pair(corpus, "--corpus")
-    scales = [float(s) for s in noise_scales.split(",")]
+    try:
+        scales = [float(s) for s in noise_scales.split(",")]
+    except ValueError:
+        raise click.BadParameter(f"{noise_scales!r} is not a comma-separated list of numbers",
+                                 param_hint="--noise-scales") from None
+    if any(not s >= 0 for s in scales):
+        raise click.BadParameter(f"temperatures must be >= 0, got {noise_scales}", param_hint="--noise-scales")
     model = {"image_size": image_size}
     for spec in model_specs:
         key, _, value = spec.partition("=")
