@@ -77,10 +77,13 @@ def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, flow_sa
         key, _, value = spec.partition("=")
         model[key] = yaml.safe_load(value)
     try:
-        VLAConfig.from_dict(model)
+        model_config = VLAConfig.from_dict(model)
     except (TypeError, ValueError) as e:
         raise click.BadParameter(str(e), param_hint="--model") from None
     out = Path(out)
+    trained = json.loads((out / "train.json").read_text()) if (out / "train.json").exists() else None
+    if trained is not None and trained["tasks"] != [task]:  # before any recording
+        raise click.BadParameter(f"{out} holds a VLA trained on {trained['tasks']}, not {task}", param_hint="--out")
     out.mkdir(parents=True, exist_ok=True)
     timings = {}  # of this invocation (0 where the data were there already)
     t0 = time.perf_counter()
@@ -94,12 +97,12 @@ def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, flow_sa
                                            episodes_full=corpus[1], dart=DartConfig(noise_std=0.0), image_stride=corpus_stride,
                                            workers=workers), out / "corpus" / task)
     timings["corpus_s"] = round(time.perf_counter() - t0 - timings["demos_s"], 1)
-    cfg = PretrainConfig(tasks=(task,), use_corpus=use_corpus, model=VLAConfig.from_dict(model), threads=threads,
-                         train=TrainConfig(steps=steps, lr=lr, flow_samples=flow_samples, progress=False))
     t1 = time.perf_counter()
-    if (out / "train.json").exists():  # trained already: evaluate again (e.g. at other temperatures)
-        report = json.loads((out / "train.json").read_text())
+    if trained is not None:  # evaluate again (e.g. at other temperatures)
+        report = trained
     else:
+        cfg = PretrainConfig(tasks=(task,), use_corpus=use_corpus, model=model_config, threads=threads,
+                             train=TrainConfig(steps=steps, lr=lr, flow_samples=flow_samples, progress=False))
         report, _ = run_pretrain(cfg, out / "demos", out / "vla.pt", corpus_root=out / "corpus")
         report["train_s"] = round(time.perf_counter() - t1, 1)
         report["args"] = {"demos": demos, "corpus": corpus, "corpus_stride": corpus_stride, "model": model, "steps": steps, "lr": lr,
