@@ -1,0 +1,107 @@
+"""How well aligned a policy arrives at the mouth of a connector, and how its episodes end.
+
+    python benchmarks/vla_arrival.py --vla DIR/vla.pt --task ethernet [--episodes 20] [--execute 10]
+    python benchmarks/vla_arrival.py --operator --task ethernet [--episodes 20]
+
+Runs critical-phase episodes on eval_base's first `--episodes` fixed seeds (the VLA as eval_base
+runs it: re-planning every `--execute` steps at temperature 1; or the teleoperator, for reference)
+and records, per episode, the plug's offset from the opening when its tip first comes within
+`--height` mm above the mouth plane (`task_state()`'s tip_x, tip_y, tip_depth, yaw_error: the
+connector tasks, ethernet and charger), the peak contact force on the part and how the episode ended.
+The success count alone does not say whether a lever sharpened the final alignment: this does.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+
+import click
+import numpy as np
+import torch
+
+from rlt.envs.registry import make_env, make_teleop
+from rlt.eval.vla_eval import RenderOnReplan
+from rlt.rl.online import evaluation_seeds
+
+KEYS = ("tip_x", "tip_y", "tip_depth", "yaw_error")
+
+
+def run(env, policy, seed: int, height: float) -> dict:
+    obs, info = env.reset(seed=seed, options={"setting": "critical"})
+    policy.reset(seed=seed)
+    arrival, force, done = None, 0.0, False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(policy.act(obs))
+        done = terminated or truncated
+        force = max(force, float(env.part_force_peak))
+        s = env.task_state()
+        if arrival is None and s["tip_depth"] > -height:
+            arrival = {"step": env.step_count, "lateral_mm": 1e3 * float(np.hypot(s["tip_x"], s["tip_y"])),
+                       "yaw_deg": float(np.degrees(s["yaw_error"]))}
+    outcome = "success" if info["success"] else (info["failure_reason"] or "timeout")
+    return {"seed": seed, "outcome": outcome, "steps": env.step_count, "peak_force_n": round(force, 1),
+            "arrival": arrival}
+
+
+class Operator:
+    def __init__(self, env):
+        self.env, self.teleop = env, None
+
+    def reset(self, seed=None):
+        self.teleop = make_teleop(self.env, seed=seed)
+
+    def act(self, obs):
+        return self.teleop.act(obs)
+
+
+@click.command()
+@click.option("--task", default="ethernet", show_default=True, type=click.Choice(["ethernet", "charger"]))
+@click.option("--vla", "vla_path", type=click.Path(exists=True, dir_okay=False), help="A VLA checkpoint.")
+@click.option("--operator", is_flag=True, help="Run the teleoperator instead of a VLA.")
+@click.option("--episodes", default=20, show_default=True, type=click.IntRange(min=1))
+@click.option("--execute", default=10, show_default=True, type=click.IntRange(1, 50), help="Steps per chunk before re-planning.")
+@click.option("--height", default=3.0, show_default=True, type=click.FloatRange(min=0.0), help="mm above the mouth plane.")
+@click.option("--json-out", type=click.Path(dir_okay=False), help="Write the per-episode rows here.")
+def main(task, vla_path, operator, episodes, execute, height, json_out):
+    if operator == bool(vla_path):
+        raise click.UsageError("give exactly one of --vla and --operator")
+    torch.set_num_threads(1)
+    if operator:
+        env = make_env(task, "critical", render=False)
+        policy = Operator(env)
+    else:
+        from rlt.vla.checkpoint import load_vla
+        from rlt.vla.policy import VLAPolicy
+
+        vla = load_vla(vla_path, device="cpu")
+        env = make_env(task, "critical", image_size=vla.config.image_size, render=False)
+        policy = RenderOnReplan(VLAPolicy(vla, execute_steps=execute, instruction=env.instruction), env)
+    env.reset(seed=0, options={"setting": "critical"})
+    missing = [k for k in KEYS if k not in env.task_state()]
+    if missing:
+        raise click.UsageError(f"{task}'s task_state() has no {missing}")
+    rows = []
+    with torch.no_grad():
+        for seed in evaluation_seeds("critical", episodes):
+            rows.append(run(env, policy, seed, height / 1e3))
+            a = rows[-1]["arrival"]
+            where = "never arrived" if a is None else f"step {a['step']:3d}  {a['lateral_mm']:4.1f} mm  {a['yaw_deg']:+5.1f} deg"
+            print(f"seed {seed}: {rows[-1]['outcome']:>12}  {where}  peak {rows[-1]['peak_force_n']:5.1f} N", flush=True)
+    env.close()
+    arrived = [r["arrival"] for r in rows if r["arrival"] is not None]
+    lat = np.array([a["lateral_mm"] for a in arrived])
+    yaw = np.abs([a["yaw_deg"] for a in arrived])
+    ends = collections.Counter(r["outcome"] for r in rows)
+    print(f"{'operator' if operator else vla_path} on {task}, {episodes} episodes, CPU {torch.backends.cpu.get_cpu_capability()}")
+    print(f"  ends: {dict(ends.most_common())}")
+    if arrived:
+        q = lambda x: " / ".join(f"{v:.1f}" for v in np.percentile(x, [25, 50, 75]))
+        print(f"  arrived {len(arrived)}/{episodes}: lateral mm (25/50/75 %) {q(lat)}, |yaw| deg {q(yaw)}")
+    if json_out:
+        with open(json_out, "w") as f:
+            json.dump(rows, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
