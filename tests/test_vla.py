@@ -27,9 +27,9 @@ def episode(rng, T=12, instruction="insert the ethernet cable"):
             "instruction": instruction}
 
 
-def tiny_vla(seed=0) -> VLA:
+def tiny_vla(seed=0, **overrides) -> VLA:
     torch.manual_seed(seed)
-    return VLA(VLAConfig(**TINY)).eval()
+    return VLA(VLAConfig(**{**TINY, **overrides})).eval()
 
 
 def quiet(**kw) -> TrainConfig:
@@ -213,6 +213,25 @@ def test_policy_noise_scale_is_a_temperature():
                                atol=1e-6)
     with pytest.raises(ValueError, match="noise_scale"):
         VLAPolicy(vla, noise_scale=-1.0)
+
+
+def test_proprio_dropout_hides_proprio_in_training_only_unless_it_is_one():
+    """p in (0, 1): some training samples see the learned "no proprio" token, inference always sees
+    proprio; p = 1: the embedding never depends on proprio; p = 0 adds no parameter (old checkpoints load)."""
+    batch = {"images": torch.zeros(8, 3, 32, 32, 3, dtype=torch.uint8), "proprio": torch.randn(8, 28),
+             "instruction": ["x"] * 8}
+    other = {**batch, "proprio": torch.randn(8, 28)}
+    changed = lambda vla: (vla.embed(batch) - vla.embed(other)).abs().amax(dim=(1, 2)) > 1e-6
+    half, never = tiny_vla(proprio_dropout=0.5), tiny_vla(proprio_dropout=1.0)
+    with torch.no_grad():
+        assert changed(half.eval()).all()
+        torch.manual_seed(0)
+        seen = changed(half.train())
+        assert seen.any() and not seen.all()
+        assert not changed(never.eval()).any() and not changed(never.train()).any()
+    assert not any("no_proprio" in k for k in tiny_vla().state_dict())
+    with pytest.raises(ValueError, match="proprio_dropout"):
+        VLAConfig(proprio_dropout=1.5)
 
 
 def test_flow_samples_repeat_each_frame_with_its_own_draws():

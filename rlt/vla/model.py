@@ -75,6 +75,12 @@ class VLAConfig:
     n_heads: int = 4  # attention heads (must divide d_model)
     mlp_ratio: int = 4  # MLP hidden = mlp_ratio * width
     dropout: float = 0.0  # dropout in attention/MLP (0 keeps train/eval identical)
+    # Training-time probability of replacing a sample's proprio token by a learned "no proprio" token.
+    # At the reset the hand's absolute yaw correlates with the rotation the plug needs (the reset draws
+    # the plug's yaw around the port's), so a VLA can fit the rotation from proprio alone and never
+    # read the port's yaw in the images (causal confusion; docs/findings.md, issue 18). 1 = never
+    # proprio, in training and at inference (an image-only VLA). 0 (default) adds no parameters.
+    proprio_dropout: float = 0.0
     # --- action expert (flow matching) ---
     expert_d_model: int = 128  # expert token width
     expert_layers: int = 2  # expert blocks (self-attn over action tokens + cross-attn to z)
@@ -102,6 +108,8 @@ class VLAConfig:
         check("expert_steps_per_token", self.chunk_size % self.expert_steps_per_token == 0,
               f"must divide chunk_size={self.chunk_size}")
         check("dropout", isinstance(self.dropout, (int, float)) and 0.0 <= self.dropout < 1.0, "must be in [0, 1)")
+        check("proprio_dropout", isinstance(self.proprio_dropout, (int, float)) and not isinstance(self.proprio_dropout, bool)
+              and 0.0 <= self.proprio_dropout <= 1.0, "must be in [0, 1]")
         check("flow_t_sampling", self.flow_t_sampling in ("beta", "uniform"), "must be 'beta' or 'uniform'")
 
     @classmethod
@@ -224,6 +232,8 @@ class Backbone(nn.Module):
         self.word_emb = nn.Embedding(c.vocab_size, d, padding_idx=0)
         self.lang_pos = nn.Parameter(torch.randn(c.max_lang_tokens, d) * 0.02)
         self.proprio_proj = nn.Linear(c.proprio_dim, d)
+        if c.proprio_dropout > 0:
+            self.no_proprio = nn.Parameter(torch.zeros(d))
         self.blocks = nn.ModuleList(Block(d, c.n_heads, c.mlp_ratio, c.dropout) for _ in range(c.n_layers))
         self.ln_f = nn.LayerNorm(d)
         # PyTorch's default conv init shrinks activations ~sqrt(3)x per layer, which left the image
@@ -240,6 +250,12 @@ class Backbone(nn.Module):
         img = (img.view(B, K, -1, img.shape[-1]) + self.image_pos + self.camera_emb).flatten(1, 2)
         lang = self.word_emb(tokens) + self.lang_pos
         prop = self.proprio_proj(proprio_n)[:, None]
+        p = self.c.proprio_dropout
+        if p >= 1.0:
+            prop = self.no_proprio.to(prop.dtype).expand_as(prop)
+        elif p > 0 and self.training:
+            drop = torch.rand(B, 1, 1, device=prop.device) < p
+            prop = torch.where(drop, self.no_proprio.to(prop.dtype).expand_as(prop), prop)
         h = torch.cat([img, lang, prop], dim=1)
         mask = valid[:, None, None, :]  # padded language tokens are never attended to
         for blk in self.blocks:
