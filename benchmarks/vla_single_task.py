@@ -126,5 +126,6 @@ def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, flow_sa
             f.write(json.dumps(result) + "\n")
         print(json.dumps(result), flush=True)
 
+
 if __name__ == "__main__":
     main()

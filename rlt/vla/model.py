@@ -78,8 +78,10 @@ class VLAConfig:
     # Training-time probability of replacing a sample's proprio token by a learned "no proprio" token.
     # At the reset the hand's absolute yaw correlates with the rotation the plug needs (the reset draws
     # the plug's yaw around the port's), so a VLA can fit the rotation from proprio alone and never
-    # read the port's yaw in the images (causal confusion; docs/findings.md, issue 18). 1 = never
-    # proprio, in training and at inference (an image-only VLA). 0 (default) adds no parameters.
+    # read the port's yaw in the images (causal confusion). Hiding proprio did not make the single-task
+    # Ethernet VLA read it either (docs/findings.md, issue 18, 2026-12-20): off by default, kept for
+    # the measurement. 1 = never proprio, in training and at inference (an image-only VLA); 0 adds no
+    # parameters, so checkpoints without the option load unchanged.
     proprio_dropout: float = 0.0
     # --- action expert (flow matching) ---
     expert_d_model: int = 128  # expert token width
