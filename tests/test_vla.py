@@ -10,7 +10,7 @@ from rlt.rl_token.model import RLToken, RLTokenConfig
 from rlt.rl_token.train import finetune_with_rl_token
 from rlt.vla.checkpoint import load_vla, save_vla, vla_hash
 from rlt.vla.dataset import ChunkDataset, collate_chunks
-from rlt.vla.model import ACTION_DIM, CAMERAS, PROPRIO_DIM, VLA, VLAConfig
+from rlt.vla.model import ACTION_DIM, CAMERAS, PROPRIO_DIM, ROTATION_DIMS, VLA, VLAConfig
 from rlt.vla.policy import VLAPolicy, obs_to_batch
 from rlt.vla.train import TrainConfig, lr_factor, pretrain
 
@@ -232,6 +232,27 @@ def test_proprio_dropout_hides_proprio_in_training_only_unless_it_is_one():
     assert not any("no_proprio" in k for k in tiny_vla().state_dict())
     with pytest.raises(ValueError, match="proprio_dropout"):
         VLAConfig(proprio_dropout=1.5)
+
+
+def test_dim_weights_weight_each_action_dims_error():
+    """Unit weights are the plain loss; weights w give the w-weighted mean over dimensions, so the
+    rotation weight of TrainConfig puts that share of L_vla on the rotation dims."""
+    rng = np.random.default_rng(0)
+    ds = ChunkDataset([episode(rng, T=6)])
+    vla = tiny_vla()
+    b = collate_chunks([ds[i] for i in range(6)])
+    g = torch.Generator().manual_seed(0)
+    noise, t = torch.randn(6, 50, ACTION_DIM, generator=g), torch.rand(6, generator=g)
+    w = torch.ones(ACTION_DIM)
+    w[list(ROTATION_DIMS)] = 5.0
+    with torch.no_grad():
+        plain = vla.vla_loss(b, noise=noise, t=t)
+        torch.testing.assert_close(vla.vla_loss(b, noise=noise, t=t, dim_weights=torch.ones(ACTION_DIM)), plain)
+        per_dim = torch.stack([vla.vla_loss(b, noise=noise, t=t, dim_weights=torch.eye(ACTION_DIM)[d])
+                               for d in range(ACTION_DIM)])
+        torch.testing.assert_close(vla.vla_loss(b, noise=noise, t=t, dim_weights=w), (per_dim * w).sum() / w.sum())
+    with pytest.raises(ValueError, match="rotation_weight"):
+        TrainConfig(rotation_weight=0.0)
 
 
 def test_flow_samples_repeat_each_frame_with_its_own_draws():

@@ -48,6 +48,7 @@ from rlt.utils import config_from_dict, default_device
 CAMERAS = ("base", "left_wrist", "right_wrist")
 ACTION_DIM = 14
 PROPRIO_DIM = 28
+ROTATION_DIMS = (3, 4, 5, 10, 11, 12)  # per arm: 3 translation, 3 rotation, 1 gripper
 GOAL_DIM = 12  # the auxiliary pretraining target: per arm, the operator's commanded pose offset (3 + 3)
 # Goal offsets in training units: positions in cm, rotations in 0.1 rad, clipped: far goals saturate
 # (the head must be exact near contact, not about a part 20 cm away).
@@ -394,7 +395,8 @@ class VLA(nn.Module):
 
     # --- action expert ---------------------------------------------------------------------------
     def vla_loss(self, batch, z: torch.Tensor | None = None, noise: torch.Tensor | None = None,
-                 t: torch.Tensor | None = None, flow_samples: int = 1) -> torch.Tensor:
+                 t: torch.Tensor | None = None, flow_samples: int = 1,
+                 dim_weights: torch.Tensor | None = None) -> torch.Tensor:
         """L_vla: flow-matching MSE on the valid steps of the chunk (normalized units).
 
         `z` reuses an already computed embedding (joint fine-tuning); `noise`/`t` fix the random
@@ -402,6 +404,8 @@ class VLA(nn.Module):
         (noise, t) pairs per frame from one backbone pass: the expert is the small part of the
         cost, so K lowers the variance of the expert's gradient cheaply (K=4: +22 % per training
         step at the default sizes on one CPU thread); `noise`/`t` then have K*B rows, frame-major.
+        `dim_weights` (action_dim,) weights each action dimension's squared error (a weighted mean
+        over dimensions; None = the plain mean).
         """
         if z is None:
             z = self.embed(batch)
@@ -426,7 +430,12 @@ class VLA(nn.Module):
         tt = t[:, None, None]
         x_t = tt * noise + (1 - tt) * a
         v = self.expert(x_t, t, memory)
-        err = ((v - (noise - a)) ** 2).mean(-1)  # (B, H)
+        sq = (v - (noise - a)) ** 2
+        if dim_weights is None:
+            err = sq.mean(-1)  # (B, H)
+        else:
+            w = torch.as_tensor(dim_weights, dtype=sq.dtype, device=dev)
+            err = (sq * w).sum(-1) / w.sum()
         return (err * mask).sum() / mask.sum().clamp_min(1.0)
 
     def goal_loss(self, batch, z: torch.Tensor | None = None) -> torch.Tensor:

@@ -23,7 +23,7 @@ from tqdm.auto import tqdm
 
 from rlt.utils import config_from_dict, set_seed
 from rlt.vla.dataset import ChunkDataset, collate_chunks, normalization_stats
-from rlt.vla.model import VLA
+from rlt.vla.model import ROTATION_DIMS, VLA
 
 
 @dataclass
@@ -47,6 +47,10 @@ class TrainConfig:
     # pretrain only: weight of the auxiliary goal loss (VLA.goal_loss) beside L_vla; 0 = off. The
     # fine-tune never uses it (Alg. 1 is L_ro + alpha * L_vla).
     goal_weight: float = 0.0
+    # pretrain only: weight of the rotation dims (both arms' rx, ry, rz) in L_vla, the others 1; 1 =
+    # the plain flow loss. The expert fit the plug's rotation last and from proprio (docs/findings.md,
+    # issue 18), so this tests whether putting more of the loss on it makes it read the cameras.
+    rotation_weight: float = 1.0
     seed: int = 0  # seeds data order and all training noise
     log_every: int = 50  # history row every this many steps (and at the last step)
     progress: bool = True  # show a tqdm progress bar
@@ -66,6 +70,8 @@ class TrainConfig:
         if not (isinstance(self.rl_token_batch_size, int) and 0 <= self.rl_token_batch_size <= self.batch_size):
             raise ValueError(f"TrainConfig.rl_token_batch_size must be an int in [0, batch_size={self.batch_size}], "
                              f"got {self.rl_token_batch_size!r}")
+        if not self.rotation_weight > 0:
+            raise ValueError(f"TrainConfig.rotation_weight must be > 0, got {self.rotation_weight!r}")
         for name in ("weight_decay", "grad_clip", "alpha", "goal_weight"):
             if getattr(self, name) < 0:
                 raise ValueError(f"TrainConfig.{name} must be >= 0, got {getattr(self, name)!r}")
@@ -156,7 +162,8 @@ def pretrain(vla: VLA, dataset: ChunkDataset, cfg: TrainConfig, fit_normalizatio
     """Train the VLA on L_vla (flow matching) over `dataset` (all tasks' demos, language-conditioned).
 
     `fit_normalization` sets the VLA's proprio/action statistics from the dataset first.
-    With `cfg.goal_weight` > 0 the goal head learns the operator's goal offsets too (VLA.goal_loss).
+    With `cfg.goal_weight` > 0 the goal head learns the operator's goal offsets too (VLA.goal_loss);
+    `cfg.rotation_weight` weights the rotation dims of L_vla.
     Returns history {"step", "lr", "loss", "goal_loss", "grad_norm"} (means over each logging window).
     """
     set_seed(cfg.seed)
@@ -167,13 +174,17 @@ def pretrain(vla: VLA, dataset: ChunkDataset, cfg: TrainConfig, fit_normalizatio
     log = HistoryLogger(cfg, ("loss", "goal_loss", "grad_norm"))
     bar = tqdm(range(cfg.steps), desc="pretrain VLA", disable=not cfg.progress)
     stream = batches(dataset, cfg, vla.device)
+    dim_weights = None
+    if cfg.rotation_weight != 1.0:
+        dim_weights = torch.ones(vla.config.action_dim)
+        dim_weights[list(ROTATION_DIMS)] = cfg.rotation_weight
     for step in bar:
         f = lr_factor(step, cfg)
         for g in opt.param_groups:
             g["lr"] = g["peak_lr"] * f
         batch = next(stream)[1]
         z = vla.embed(batch)
-        loss = vla.vla_loss(batch, z=z, flow_samples=cfg.flow_samples)
+        loss = vla.vla_loss(batch, z=z, flow_samples=cfg.flow_samples, dim_weights=dim_weights)
         goal = vla.goal_loss(batch, z=z) if cfg.goal_weight > 0 else torch.zeros(())
         opt.zero_grad(set_to_none=True)
         (loss + cfg.goal_weight * goal).backward()
