@@ -49,7 +49,7 @@ class TrainConfig:
     goal_weight: float = 0.0
     # pretrain only: weight of the rotation dims (both arms' rx, ry, rz) in L_vla, the others 1; 1 =
     # the plain flow loss. The expert fit the plug's rotation last and from proprio (docs/findings.md,
-    # issue 18), so this tests whether putting more of the loss on it makes it read the cameras.
+    # issue 18); 5x did not make it read the cameras (2026-12-20): kept for the measurement.
     rotation_weight: float = 1.0
     seed: int = 0  # seeds data order and all training noise
     log_every: int = 50  # history row every this many steps (and at the last step)
