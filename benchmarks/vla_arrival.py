@@ -44,17 +44,6 @@ def run(env, policy, seed: int, height: float) -> dict:
             "arrival": arrival}
 
 
-class Operator:
-    def __init__(self, env):
-        self.env, self.teleop = env, None
-
-    def reset(self, seed=None):
-        self.teleop = make_teleop(self.env, seed=seed)
-
-    def act(self, obs):
-        return self.teleop.act(obs)
-
-
 @click.command()
 @click.option("--task", default="ethernet", show_default=True, type=click.Choice(["ethernet", "charger"]))
 @click.option("--vla", "vla_path", type=click.Path(exists=True, dir_okay=False), help="A VLA checkpoint.")
@@ -69,7 +58,7 @@ def main(task, vla_path, operator, episodes, execute, height, json_out):
     torch.set_num_threads(1)
     if operator:
         env = make_env(task, "critical", render=False)
-        policy = Operator(env)
+        policy = make_teleop(env)  # a Policy already: reset(seed) re-seeds it per episode
     else:
         from rlt.vla.checkpoint import load_vla
         from rlt.vla.policy import VLAPolicy

@@ -234,15 +234,18 @@ def test_proprio_dropout_hides_proprio_in_training_only_unless_it_is_one():
         VLAConfig(proprio_dropout=1.5)
 
 
+def loss_inputs(draws: int):
+    """A tiny VLA, a batch of 6 frames of one episode and `draws` seeded (noise, t) pairs."""
+    ds = ChunkDataset([episode(np.random.default_rng(0), T=6)])
+    g = torch.Generator().manual_seed(0)
+    return (tiny_vla(), collate_chunks([ds[i] for i in range(6)]),
+            torch.randn(draws, 50, ACTION_DIM, generator=g), torch.rand(draws, generator=g))
+
+
 def test_dim_weights_weight_each_action_dims_error():
     """Unit weights are the plain loss; weights w give the w-weighted mean over dimensions, so the
     rotation weight of TrainConfig puts that share of L_vla on the rotation dims."""
-    rng = np.random.default_rng(0)
-    ds = ChunkDataset([episode(rng, T=6)])
-    vla = tiny_vla()
-    b = collate_chunks([ds[i] for i in range(6)])
-    g = torch.Generator().manual_seed(0)
-    noise, t = torch.randn(6, 50, ACTION_DIM, generator=g), torch.rand(6, generator=g)
+    vla, b, noise, t = loss_inputs(6)
     w = torch.ones(ACTION_DIM)
     w[list(ROTATION_DIMS)] = 5.0
     with torch.no_grad():
@@ -257,12 +260,8 @@ def test_dim_weights_weight_each_action_dims_error():
 
 def test_flow_samples_repeat_each_frame_with_its_own_draws():
     """K flow samples = the K=1 loss on the batch with every frame repeated K times (z computed once)."""
-    rng = np.random.default_rng(0)
-    ds = ChunkDataset([episode(rng, T=6)])
-    vla = tiny_vla()
-    b = collate_chunks([ds[i] for i in range(6)])
-    g = torch.Generator().manual_seed(0)
-    noise, t = torch.randn(12, 50, ACTION_DIM, generator=g), torch.rand(12, generator=g)
+    vla, b, noise, t = loss_inputs(12)
+    ds = ChunkDataset([episode(np.random.default_rng(0), T=6)])
     rep = collate_chunks([ds[i] for i in range(6) for _ in range(2)])
     with torch.no_grad():
         k2 = vla.vla_loss(b, noise=noise, t=t, flow_samples=2)

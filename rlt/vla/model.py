@@ -254,11 +254,9 @@ class Backbone(nn.Module):
         lang = self.word_emb(tokens) + self.lang_pos
         prop = self.proprio_proj(proprio_n)[:, None]
         p = self.c.proprio_dropout
-        if p >= 1.0:
-            prop = self.no_proprio.to(prop.dtype).expand_as(prop)
-        elif p > 0 and self.training:
-            drop = torch.rand(B, 1, 1, device=prop.device) < p
-            prop = torch.where(drop, self.no_proprio.to(prop.dtype).expand_as(prop), prop)
+        if p >= 1.0 or (p > 0 and self.training):
+            hidden = self.no_proprio.to(prop.dtype).expand_as(prop)
+            prop = hidden if p >= 1.0 else torch.where(torch.rand(B, 1, 1, device=prop.device) < p, hidden, prop)
         h = torch.cat([img, lang, prop], dim=1)
         mask = valid[:, None, None, :]  # padded language tokens are never attended to
         for blk in self.blocks:
