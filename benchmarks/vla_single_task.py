@@ -2,6 +2,7 @@
 
     python benchmarks/vla_single_task.py --task ethernet --out /tmp/vla_eth [--demos 40,10]
         [--corpus 200,0] [--corpus-stride 2] [--steps 5000] [--lr 1e-3] [--flow-samples 4] [--rotation-weight 1]
+        [--goal-weight 0]
         [--episodes 20] [--full-episodes 0] [--model patch_size=2 ...] [--noise-scales 1,0] [--threads 1] [--workers 1]
 
 The measurement behind the base-VLA levers of issue 18 (docs/findings.md): the task's demos
@@ -59,6 +60,8 @@ def pair(value: str, name: str) -> tuple[int, int]:
 @click.option("--flow-samples", default=4, show_default=True)
 @click.option("--rotation-weight", default=1.0, show_default=True, type=click.FloatRange(min=0.0, min_open=True),
               help="Weight of the rotation dims in the flow loss (TrainConfig.rotation_weight).")
+@click.option("--goal-weight", default=0.0, show_default=True, type=click.FloatRange(min=0.0),
+              help="Weight of the auxiliary goal loss (TrainConfig.goal_weight; needed by --model goal_conditioning=true).")
 @click.option("--model", "model_specs", multiple=True, metavar="KEY=VALUE", help="VLAConfig override (repeatable).")
 @click.option("--episodes", default=20, show_default=True, type=click.IntRange(min=0), help="Critical-phase evaluation episodes (eval_base's seeds).")
 @click.option("--full-episodes", default=0, show_default=True, type=click.IntRange(min=0),
@@ -67,7 +70,7 @@ def pair(value: str, name: str) -> tuple[int, int]:
               help="Flow-noise temperatures to evaluate at (comma-separated; VLAPolicy.noise_scale).")
 @click.option("--threads", default=1, show_default=True, help="Torch threads for training.")
 @click.option("--workers", default=1, show_default=True, help="Processes for recording and evaluation.")
-def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, flow_samples, rotation_weight, model_specs, episodes, full_episodes,
+def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, flow_samples, rotation_weight, goal_weight, model_specs, episodes, full_episodes,
          noise_scales, threads, workers):
     demos, corpus = pair(demos, "--demos"), pair(corpus, "--corpus")
     try:
@@ -108,11 +111,11 @@ def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, flow_sa
     else:
         cfg = PretrainConfig(tasks=(task,), use_corpus=use_corpus, model=model_config, threads=threads,
                              train=TrainConfig(steps=steps, lr=lr, flow_samples=flow_samples,
-                                               rotation_weight=rotation_weight, progress=False))
+                                               rotation_weight=rotation_weight, goal_weight=goal_weight, progress=False))
         report, _ = run_pretrain(cfg, out / "demos", out / "vla.pt", corpus_root=out / "corpus")
         report["train_s"] = round(time.perf_counter() - t1, 1)
         report["args"] = {"demos": demos, "corpus": corpus, "corpus_stride": corpus_stride, "model": model, "steps": steps, "lr": lr,
-                          "flow_samples": flow_samples, "rotation_weight": rotation_weight}
+                          "flow_samples": flow_samples, "rotation_weight": rotation_weight, "goal_weight": goal_weight}
         (out / "train.json").write_text(json.dumps(report, indent=1))
     runs = [(setting, n, scale) for scale in scales for setting, n in (("critical", episodes), ("full", full_episodes)) if n > 0]
     for setting, n, scale in runs:

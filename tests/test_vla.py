@@ -271,6 +271,33 @@ def test_flow_samples_repeat_each_frame_with_its_own_draws():
         TrainConfig(flow_samples=0)
 
 
+def test_goal_conditioning_feeds_the_heads_prediction_to_the_expert_only_through_the_goal_loss(tmp_path):
+    """The expert reads the goal head's prediction (its chunk changes with the head), the flow loss
+    never reaches the head (stop-gradient), pretraining refuses an untrained head, and the
+    conditioned VLA round-trips through a checkpoint; off, no parameter is added."""
+    assert not any(k.startswith("expert.goal_in") for k in tiny_vla().state_dict())
+    vla = tiny_vla(goal_conditioning=True)
+    ds = ChunkDataset([episode(np.random.default_rng(0), T=6)])
+    b = collate_chunks([ds[i] for i in range(6)])
+    vla.vla_loss(b, flow_samples=2).backward()
+    assert all(p.grad is None for p in vla.goal_head.parameters())
+    assert vla.expert.goal_in.weight.grad.abs().sum() > 0
+    noise = torch.randn(6, 50, ACTION_DIM, generator=torch.Generator().manual_seed(0))
+    before = vla.sample_chunk(b, noise=noise)
+    with torch.no_grad():
+        vla.goal_head[-1].bias.add_(1.0)
+    assert not torch.allclose(vla.sample_chunk(b, noise=noise), before)
+    with pytest.raises(ValueError, match="goal_weight"):
+        pretrain(vla, ds, quiet(steps=1))
+    tok = RLToken(RLTokenConfig.for_vla(vla.config, width=32, token_dim=16, n_heads=2, enc_layers=1, dec_layers=1))
+    with pytest.raises(ValueError, match="goal_weight"):  # the backbone would move under the head
+        finetune_with_rl_token(vla, tok, ds, quiet(steps=1, batch_size=4, alpha=1.0))
+    finetune_with_rl_token(vla, tok, ds, quiet(steps=1, batch_size=4, alpha=0.0))  # a frozen VLA needs none
+    save_vla(vla, tmp_path / "vla.pt")
+    torch.testing.assert_close(load_vla(tmp_path / "vla.pt", device="cpu").eval().sample_chunk(b, noise=noise),
+                               vla.sample_chunk(b, noise=noise))
+
+
 def test_vla_package_imports_nothing_above_it():
     """Layering (STYLE.md): rlt.vla sits below the RL token, the RL loop, baselines, eval and report."""
     import subprocess

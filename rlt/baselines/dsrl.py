@@ -202,7 +202,7 @@ class NoiseSteeredVLA:
         batch = obs_to_batch(obs, self.instruction)
         z = vla.embed(batch)
         # FrozenVLA's own state function: DSRL's x is exactly RLT's x.
-        return self.frozen._x(batch, z), vla.expert.memory(z, vla._valid(batch))
+        return self.frozen._x(batch, z), vla.memory(z, vla._valid(batch))
 
     @torch.no_grad()
     def chunk(self, memory: dict, w) -> np.ndarray:

@@ -213,7 +213,7 @@ class FrozenVLA:
         batch = obs_to_batch(obs, self.instruction)
         z = vla.embed(batch)
         n = vla.config.num_flow_steps
-        memory = vla.expert.memory(z, vla._valid(batch))
+        memory = vla.memory(z, vla._valid(batch))
         a = noise.to(vla.device, torch.float32)
         for i in range(n):
             a = a - vla.expert(a, torch.full((1,), 1.0 - i / n, device=vla.device), memory) / n

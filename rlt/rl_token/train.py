@@ -25,12 +25,18 @@ def finetune_with_rl_token(vla: VLA, rl_token: RLToken, dataset: ChunkDataset, c
     L_ro never reaches the VLA (z is detached for it). With alpha = 0 the VLA is frozen: it gets no
     optimizer. With `cfg.finetune_backbone` False only the action expert trains. Whenever the
     backbone is frozen, z is computed once per frame (eval mode) and cached: the same values a
-    per-step forward pass would give. The VLA's normalization is kept as pretrained.
+    per-step forward pass would give. The VLA's normalization is kept as pretrained. A goal-conditioned
+    VLA (VLAConfig.goal_conditioning) whose backbone trains keeps its goal head trained too: its
+    L_vla is the flow loss + `cfg.goal_weight` * the goal loss.
     Returns history {"step", "lr", "loss", "loss_ro", "loss_vla"}.
     """
-    set_seed(cfg.seed)
     frozen = cfg.alpha == 0
     backbone_frozen = frozen or not cfg.finetune_backbone
+    goal_trains = vla.config.goal_conditioning and not backbone_frozen
+    if goal_trains and not cfg.goal_weight > 0:
+        raise ValueError("fine-tuning the backbone of a goal-conditioned VLA moves what its goal head reads: "
+                         f"TrainConfig.goal_weight must be > 0, got {cfg.goal_weight!r}")
+    set_seed(cfg.seed)
     req = [p.requires_grad for p in vla.parameters()]
     if backbone_frozen:
         (vla if frozen else vla.backbone).requires_grad_(False)
@@ -53,6 +59,8 @@ def finetune_with_rl_token(vla: VLA, rl_token: RLToken, dataset: ChunkDataset, c
             z = z_cache[idx] if z_cache is not None else vla.embed(batch)
             loss_ro = rl_token.loss(rl_token_inputs(vla, z[: cfg.rl_token_batch_size or None], rl_token.config))
             loss_vla = vla.vla_loss(batch, z=z, flow_samples=cfg.flow_samples) if not frozen else torch.zeros(())
+            if goal_trains:  # a goal-conditioned VLA's own loss includes its goal head's (VLAConfig.goal_conditioning)
+                loss_vla = loss_vla + cfg.goal_weight * vla.goal_loss(batch, z=z)
             loss = loss_ro + cfg.alpha * loss_vla
             opt.zero_grad(set_to_none=True)
             loss.backward()

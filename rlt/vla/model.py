@@ -84,6 +84,12 @@ class VLAConfig:
     # the measurement. 1 = never proprio, in training and at inference (an image-only VLA); 0 adds no
     # parameters, so checkpoints without the option load unchanged.
     proprio_dropout: float = 0.0
+    # Condition the action expert on the goal head's prediction (the operator's goal offsets, read
+    # from z; stop-gradient) besides z itself: the expert gets the pose the hand should go to as 12
+    # numbers, as a state-based clone gets its geometry, instead of having to find that feature in z
+    # through the flow loss, where the plug's rotation is a small part of the chunk (docs/findings.md,
+    # issue 18). Needs the goal head trained (TrainConfig.goal_weight > 0). False adds no parameters.
+    goal_conditioning: bool = False
     # --- action expert (flow matching) ---
     expert_d_model: int = 128  # expert token width
     expert_layers: int = 2  # expert blocks (self-attn over action tokens + cross-attn to z)
@@ -114,6 +120,7 @@ class VLAConfig:
         check("proprio_dropout", isinstance(self.proprio_dropout, (int, float)) and not isinstance(self.proprio_dropout, bool)
               and 0.0 <= self.proprio_dropout <= 1.0, "must be in [0, 1]")
         check("flow_t_sampling", self.flow_t_sampling in ("beta", "uniform"), "must be 'beta' or 'uniform'")
+        check("goal_conditioning", isinstance(self.goal_conditioning, bool), "must be a bool")
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "VLAConfig":
@@ -278,17 +285,22 @@ class ActionExpert(nn.Module):
         # A pooled summary of z added to every action token (DiT-style global conditioning) besides
         # cross-attention: without it the expert learned to ignore the images in short CPU runs.
         self.cond = nn.Linear(c.d_model, de)
+        if c.goal_conditioning:
+            self.goal_in = nn.Linear(GOAL_DIM, de)
         self.blocks = nn.ModuleList(
             Block(de, c.expert_heads, c.mlp_ratio, c.dropout, cross_dim=c.d_model) for _ in range(c.expert_layers)
         )
         self.ln_f = nn.LayerNorm(de)
         self.out = nn.Linear(de, g * c.action_dim)
 
-    def memory(self, z: torch.Tensor, valid: torch.Tensor) -> dict:
+    def memory(self, z: torch.Tensor, valid: torch.Tensor, goal: torch.Tensor | None = None) -> dict:
         """Everything the expert needs from z (computed once per chunk): per-block cross-attention
-        keys/values, the attention mask and the pooled global conditioning."""
-        return {"kv": [blk.cross.kv_of(z) for blk in self.blocks], "mask": valid[:, None, None, :],
-                "cond": self.cond(pool_tokens(z, valid))}
+        keys/values, the attention mask and the global conditioning (pooled z, plus the predicted
+        goal offsets `goal` (B, GOAL_DIM) in training units with `goal_conditioning`)."""
+        cond = self.cond(pool_tokens(z, valid))
+        if self.c.goal_conditioning:
+            cond = cond + self.goal_in(goal)
+        return {"kv": [blk.cross.kv_of(z) for blk in self.blocks], "mask": valid[:, None, None, :], "cond": cond}
 
     def forward(self, x_t, t, memory):
         B = x_t.shape[0]
@@ -392,6 +404,17 @@ class VLA(nn.Module):
         return self.backbone(images, proprio_n, tokens, valid)
 
     # --- action expert ---------------------------------------------------------------------------
+    def predict_goal(self, z: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+        """The goal head's goal offsets (B, GOAL_DIM) in training units (GOAL_SCALE), clipped to GOAL_CLIP."""
+        return self.goal_head(pool_tokens(z, valid)).clamp(-GOAL_CLIP, GOAL_CLIP)
+
+    def memory(self, z: torch.Tensor, valid: torch.Tensor) -> dict:
+        """The action expert's memory of z (ActionExpert.memory); with `goal_conditioning` it holds
+        the goal head's prediction too, stop-gradient: the flow loss must not move what the head
+        reads, only the goal loss does."""
+        goal = self.predict_goal(z, valid).detach() if self.config.goal_conditioning else None
+        return self.expert.memory(z, valid, goal)
+
     def vla_loss(self, batch, z: torch.Tensor | None = None, noise: torch.Tensor | None = None,
                  t: torch.Tensor | None = None, flow_samples: int = 1,
                  dim_weights: torch.Tensor | None = None) -> torch.Tensor:
@@ -411,7 +434,7 @@ class VLA(nn.Module):
         dev = self.device
         a = self.normalize_actions(torch.as_tensor(batch["actions"], dtype=torch.float32, device=dev))
         mask = torch.as_tensor(batch["action_mask"], device=dev).float()
-        memory = self.expert.memory(z, valid)
+        memory = self.memory(z, valid)
         if flow_samples > 1:  # repeat the expert's memory (not z): its keys/values are computed once
             rep = lambda x: x.repeat_interleave(flow_samples, 0)
             memory = {"kv": [(rep(k), rep(v)) for k, v in memory["kv"]], "mask": rep(memory["mask"]),
@@ -465,7 +488,7 @@ class VLA(nn.Module):
         if tuple(noise.shape) != shape:
             raise ValueError(f"noise must have shape {shape}, got {tuple(noise.shape)}")
         n = num_steps or c.num_flow_steps
-        memory = self.expert.memory(z, self._valid(batch))
+        memory = self.memory(z, self._valid(batch))
         x = noise
         for i in range(n):
             t = torch.full((B,), 1.0 - i / n, device=self.device)

@@ -44,8 +44,9 @@ class TrainConfig:
     # as costly per frame as the backbone, and its loss never reaches the VLA
     rl_token_batch_size: int = 0
     flow_samples: int = 1  # (noise, t) draws per frame per backbone pass (see VLA.vla_loss)
-    # pretrain only: weight of the auxiliary goal loss (VLA.goal_loss) beside L_vla; 0 = off. The
-    # fine-tune never uses it (Alg. 1 is L_ro + alpha * L_vla).
+    # weight of the auxiliary goal loss (VLA.goal_loss) beside L_vla; 0 = off. The fine-tune uses it
+    # only for a goal-conditioned VLA whose backbone trains (its head is part of how it acts), else
+    # Alg. 1 is L_ro + alpha * L_vla.
     goal_weight: float = 0.0
     # pretrain only: weight of the rotation dims (both arms' rx, ry, rz) in L_vla, the others 1; 1 =
     # the plain flow loss. The expert fit the plug's rotation last and from proprio (docs/findings.md,
@@ -166,6 +167,9 @@ def pretrain(vla: VLA, dataset: ChunkDataset, cfg: TrainConfig, fit_normalizatio
     `cfg.rotation_weight` weights the rotation dims of L_vla.
     Returns history {"step", "lr", "loss", "goal_loss", "grad_norm"} (means over each logging window).
     """
+    if vla.config.goal_conditioning and not cfg.goal_weight > 0:
+        raise ValueError("VLAConfig.goal_conditioning needs the goal head trained: TrainConfig.goal_weight must be > 0, "
+                         f"got {cfg.goal_weight!r}")
     set_seed(cfg.seed)
     if fit_normalization:
         vla.set_normalization(**normalization_stats(dataset.episodes))
