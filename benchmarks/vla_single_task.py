@@ -3,13 +3,14 @@
     python benchmarks/vla_single_task.py --task ethernet --out /tmp/vla_eth [--demos 40,10]
         [--corpus 200,0] [--corpus-stride 2] [--steps 5000] [--lr 1e-3] [--flow-samples 4] [--rotation-weight 1]
         [--goal-weight 0]
-        [--episodes 20] [--full-episodes 0] [--model patch_size=2 ...] [--noise-scales 1,0] [--threads 1] [--workers 1]
+        [--episodes 20] [--full-episodes 0] [--seed-set report] [--model patch_size=2 ...] [--noise-scales 1,0] [--threads 1] [--workers 1]
 
 The measurement behind the base-VLA levers of issue 18 (docs/findings.md): the task's demos
 (`generate_demos`, critical,full counts) and a DART-free operator corpus (`generate_corpus`) are
 recorded under `--out` (reused when present), a VLA is pretrained on them from scratch
 (`rlt.vla.recipes.run_pretrain`, one task), and evaluated from the critical reset on the first
-`--episodes` of eval_base's fixed seeds, re-planning every C = 10 steps (`evaluate_vla`), and with
+`--episodes` of eval_base's fixed seeds (or, with `--seed-set tuning`, of the range that no reported
+number uses: choose a recipe there), re-planning every C = 10 steps (`evaluate_vla`), and with
 `--full-episodes` also from the full-task reset (how often it reaches the critical phase). Everything
 else is the code on disk, so a lever in the environment (cameras, operator) is measured by running
 this in a worktree that has it (with PYTHONPATH at the worktree: an editable install resolves `rlt`
@@ -66,12 +67,14 @@ def pair(value: str, name: str) -> tuple[int, int]:
 @click.option("--episodes", default=20, show_default=True, type=click.IntRange(min=0), help="Critical-phase evaluation episodes (eval_base's seeds).")
 @click.option("--full-episodes", default=0, show_default=True, type=click.IntRange(min=0),
               help="Full-task evaluation episodes (eval_base's seeds): success, hand-overs and furthest phases.")
+@click.option("--seed-set", default="report", show_default=True, type=click.Choice(["report", "tuning"]),
+              help="Evaluation seeds: eval_base's (report) or the range no reported number uses (tuning).")
 @click.option("--noise-scales", default="1", show_default=True,
               help="Flow-noise temperatures to evaluate at (comma-separated; VLAPolicy.noise_scale).")
 @click.option("--threads", default=1, show_default=True, help="Torch threads for training.")
 @click.option("--workers", default=1, show_default=True, help="Processes for recording and evaluation.")
 def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, flow_samples, rotation_weight, goal_weight, model_specs, episodes, full_episodes,
-         noise_scales, threads, workers):
+         seed_set, noise_scales, threads, workers):
     demos, corpus = pair(demos, "--demos"), pair(corpus, "--corpus")
     try:
         scales = [float(s) for s in noise_scales.split(",")]
@@ -120,10 +123,10 @@ def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, flow_sa
     runs = [(setting, n, scale) for scale in scales for setting, n in (("critical", episodes), ("full", full_episodes)) if n > 0]
     for setting, n, scale in runs:
         t2 = time.perf_counter()
-        rows = evaluate_vla(str(out / "vla.pt"), task, setting, n, workers=workers, noise_scale=scale)
+        rows = evaluate_vla(str(out / "vla.pt"), task, setting, n, workers=workers, noise_scale=scale, seed_set=seed_set)
         ends = collections.Counter(r["outcome"] for r in rows)
         result = {"task": task, **report["args"], "frames": report["frames"], "loss_final": report["loss_final"],
-                  "setting": setting, "noise_scale": scale, "success": ends["success"], "episodes": n,
+                  "setting": setting, "seed_set": seed_set, "noise_scale": scale, "success": ends["success"], "episodes": n,
                   "ends": dict(ends.most_common()), "handed_over": sum(r["handed_over"] for r in rows),
                   "furthest_phase": dict(collections.Counter(r["furthest_phase"] for r in rows).most_common()),
                   "cpu": torch.backends.cpu.get_cpu_capability(),

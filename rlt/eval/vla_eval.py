@@ -84,11 +84,13 @@ def _worker(args) -> list[dict]:
 
 def evaluate_vla(vla_path: str, task: str, setting: str, n_episodes: int, execute_steps: int = 10,
                  workers: int = 2, method: str = "base", progress: Callable[[dict], None] | None = None,
-                 noise_scale: float = 1.0) -> list[dict]:
+                 noise_scale: float = 1.0, seed_set: str = "report") -> list[dict]:
     """Per-episode rows of the VLA at `vla_path` on `n_episodes` fixed evaluation seeds;
     `progress(row)` is called as each episode ends (from this process, whichever worker ran it).
-    `noise_scale` is the policy's flow-noise temperature (VLAPolicy)."""
-    seeds = evaluation_seeds(setting, n_episodes)  # the seeds RLT's final round uses too
+    `noise_scale` is the policy's flow-noise temperature (VLAPolicy). `seed_set` "report" gives
+    eval_base's seeds (the ones RLT's final round uses too), "tuning" the range no reported number
+    uses (for choosing a recipe)."""
+    seeds = evaluation_seeds(setting, n_episodes, seed_set)
     labels = {"task": task, "method": method, "setting": setting}
     shards = [seeds[i::workers] for i in range(workers) if seeds[i::workers]]
     if len(shards) <= 1:
