@@ -49,16 +49,17 @@ def main():
         obs, _ = env.reset(seed=args.seed_base + i)
         if args.shuffle_images:
             obs = {**obs, **{c: other[c] for c in CAMERAS}}
-        batch = obs_to_batch(obs, env.instruction)
-        batch = {k: (v.repeat(8, *[1] * (v.dim() - 1)) if torch.is_tensor(v) else v * 8) for k, v in batch.items()}
+        one = obs_to_batch(obs, env.instruction)
+        batch = {k: (v.repeat(8, *[1] * (v.dim() - 1)) if torch.is_tensor(v) else v * 8) for k, v in one.items()}
         noise = torch.randn(8, vla.config.chunk_size, vla.config.action_dim, generator=torch.Generator().manual_seed(i))
         with torch.no_grad():
             chunk = vla.sample_chunk(batch, noise=noise, num_steps=args.flow_steps).numpy()
-            goal_preds.append((vla.predict_goal(vla.embed(batch), vla._valid(batch))[0] / vla.goal_scale).numpy())
+            if args.goal:  # on one copy of the frame
+                goal_preds.append((vla.predict_goal(vla.embed(one), vla._valid(one))[0] / vla.goal_scale).numpy())
         tel, labels = make_teleop(env, seed=i), []
         for k in range(10):
             tel.act(obs)
-            if k == 0:
+            if k == 0 and args.goal:
                 goals.append(tel.goal_offsets())
             labels.append(tel.intended)
             obs, *_ = env.step(tel.intended)

@@ -87,10 +87,13 @@ def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, flow_sa
     for spec in model_specs:
         key, _, value = spec.partition("=")
         model[key] = yaml.safe_load(value)
-    try:
-        model_config = VLAConfig.from_dict(model)
+    use_corpus = sum(corpus) > 0
+    try:  # the whole training config is checked before anything is recorded
+        cfg = PretrainConfig(tasks=(task,), use_corpus=use_corpus, model=VLAConfig.from_dict(model), threads=threads,
+                             train=TrainConfig(steps=steps, lr=lr, flow_samples=flow_samples,
+                                               rotation_weight=rotation_weight, goal_weight=goal_weight, progress=False))
     except (TypeError, ValueError) as e:
-        raise click.BadParameter(str(e), param_hint="--model") from None
+        raise click.BadParameter(str(e), param_hint="--model / training options") from None
     out = Path(out)
     trained = json.loads((out / "train.json").read_text()) if (out / "train.json").exists() else None
     if trained is not None and trained["tasks"] != [task]:  # before any recording
@@ -102,7 +105,6 @@ def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, flow_sa
         generate_demos(task, DemosConfig(tasks=(task,), image_size=image_size, episodes_critical=demos[0],
                                          episodes_full=demos[1], stats_episodes=1, workers=workers), out / "demos" / task)
     timings["demos_s"] = round(time.perf_counter() - t0, 1)
-    use_corpus = sum(corpus) > 0
     if use_corpus and not (out / "corpus" / task).exists():
         generate_corpus(task, CorpusConfig(tasks=(task,), image_size=image_size, episodes_critical=corpus[0],
                                            episodes_full=corpus[1], dart=DartConfig(noise_std=0.0), image_stride=corpus_stride,
@@ -112,9 +114,6 @@ def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, flow_sa
     if trained is not None:  # evaluate again (e.g. at other temperatures)
         report = trained
     else:
-        cfg = PretrainConfig(tasks=(task,), use_corpus=use_corpus, model=model_config, threads=threads,
-                             train=TrainConfig(steps=steps, lr=lr, flow_samples=flow_samples,
-                                               rotation_weight=rotation_weight, goal_weight=goal_weight, progress=False))
         report, _ = run_pretrain(cfg, out / "demos", out / "vla.pt", corpus_root=out / "corpus")
         report["train_s"] = round(time.perf_counter() - t1, 1)
         report["args"] = {"demos": demos, "corpus": corpus, "corpus_stride": corpus_stride, "model": model, "steps": steps, "lr": lr,

@@ -12,6 +12,7 @@ from rlt.vla.checkpoint import load_vla, save_vla, vla_hash
 from rlt.vla.dataset import ChunkDataset, collate_chunks
 from rlt.vla.model import ACTION_DIM, CAMERAS, PROPRIO_DIM, ROTATION_DIMS, VLA, VLAConfig
 from rlt.vla.policy import VLAPolicy, obs_to_batch
+from rlt.vla.recipes import PretrainConfig
 from rlt.vla.train import TrainConfig, lr_factor, pretrain
 
 torch.set_num_threads(1)
@@ -289,6 +290,9 @@ def test_goal_conditioning_feeds_the_heads_prediction_to_the_expert_only_through
     assert not torch.allclose(vla.sample_chunk(b, noise=noise), before)
     with pytest.raises(ValueError, match="goal_weight"):
         pretrain(vla, ds, quiet(steps=1))
+    with pytest.raises(ValueError, match="goal_weight"):  # the stage's config, before any work
+        PretrainConfig(model=vla.config, train=quiet())
+    PretrainConfig(model=vla.config, train=quiet(goal_weight=1.0))
     tok = RLToken(RLTokenConfig.for_vla(vla.config, width=32, token_dim=16, n_heads=2, enc_layers=1, dec_layers=1))
     with pytest.raises(ValueError, match="goal_weight"):  # the backbone would move under the head
         finetune_with_rl_token(vla, tok, ds, quiet(steps=1, batch_size=4, alpha=1.0))

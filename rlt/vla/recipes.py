@@ -45,6 +45,9 @@ class PretrainConfig:
             raise ValueError(f"tasks: unknown or empty {list(self.tasks)}; known: {list(TASK_NAMES)}")
         if self.threads < 1:
             raise ValueError(f"threads must be >= 1, got {self.threads}")
+        if self.model.goal_conditioning and not self.train.goal_weight > 0:  # pretrain() refuses it too, later
+            raise ValueError("model.goal_conditioning needs the goal head trained: train.goal_weight must be > 0, "
+                             f"got {self.train.goal_weight!r}")
 
 
 def loss_summary(history: dict, key: str) -> dict:
