@@ -2,7 +2,7 @@
 
     python benchmarks/vla_single_task.py --task ethernet --out /tmp/vla_eth [--demos 40,10]
         [--corpus 200,0] [--corpus-stride 2] [--steps 5000] [--lr 1e-3] [--flow-samples 4] [--rotation-weight 1]
-        [--goal-weight 0]
+        [--goal-weight 0] [--perception-steps 0] [--perception-resets 6000,0] [--perception PATH]
         [--episodes 20] [--full-episodes 0] [--seed-set report] [--model patch_size=2 ...] [--noise-scales 1,0] [--threads 1] [--workers 1]
 
 The measurement behind the base-VLA levers of issue 18 (docs/findings.md): the task's demos
@@ -14,7 +14,10 @@ number uses: choose a recipe there), re-planning every C = 10 steps (`evaluate_v
 `--full-episodes` also from the full-task reset (how often it reaches the critical phase). Everything
 else is the code on disk, so a lever in the environment (cameras, operator) is measured by running
 this in a worktree that has it (with PYTHONPATH at the worktree: an editable install resolves `rlt`
-to the main checkout); `--model KEY=VALUE` overrides `VLAConfig` for levers in the model. A second
+to the main checkout); `--model KEY=VALUE` overrides `VLAConfig` for levers in the model. `--perception-steps N`
+first pretrains the backbone and goal head on reset views (`rlt.vla.perception`; written to
+`--out`/perception.pt, reused when present), `--perception PATH` starts from such a checkpoint
+made elsewhere (so two recipes can share one). A second
 call with the same `--out` reuses the data and the trained VLA and evaluates again, e.g. at other
 flow-noise temperatures (`--noise-scales`); every evaluation appends a line to `results.jsonl`.
 """
@@ -35,6 +38,7 @@ from rlt.data.corpus import CorpusConfig, generate_corpus
 from rlt.envs.registry import TASKS
 from rlt.eval.vla_eval import evaluate_vla
 from rlt.vla.model import VLAConfig
+from rlt.vla.perception import PerceptionConfig, run_perception
 from rlt.vla.recipes import PretrainConfig, run_pretrain
 from rlt.vla.train import TrainConfig
 
@@ -63,6 +67,11 @@ def pair(value: str, name: str) -> tuple[int, int]:
               help="Weight of the rotation dims in the flow loss (TrainConfig.rotation_weight).")
 @click.option("--goal-weight", default=0.0, show_default=True, type=click.FloatRange(min=0.0),
               help="Weight of the auxiliary goal loss (TrainConfig.goal_weight; needed by --model goal_conditioning=true).")
+@click.option("--perception-steps", default=0, show_default=True, type=click.IntRange(min=0),
+              help="Perception pretraining steps before the VLA's (rlt.vla.perception); 0 = none.")
+@click.option("--perception-resets", default="6000,0", show_default=True, help="Perception views: critical,full resets.")
+@click.option("--perception", "perception_path", default=None, type=click.Path(exists=True, dir_okay=False),
+              help="Start from this perception checkpoint (run_perception's) instead of training one.")
 @click.option("--model", "model_specs", multiple=True, metavar="KEY=VALUE", help="VLAConfig override (repeatable).")
 @click.option("--episodes", default=20, show_default=True, type=click.IntRange(min=0), help="Critical-phase evaluation episodes (eval_base's seeds).")
 @click.option("--full-episodes", default=0, show_default=True, type=click.IntRange(min=0),
@@ -73,9 +82,14 @@ def pair(value: str, name: str) -> tuple[int, int]:
               help="Flow-noise temperatures to evaluate at (comma-separated; VLAPolicy.noise_scale).")
 @click.option("--threads", default=1, show_default=True, help="Torch threads for training.")
 @click.option("--workers", default=1, show_default=True, help="Processes for recording and evaluation.")
-def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, flow_samples, rotation_weight, goal_weight, model_specs, episodes, full_episodes,
+def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, flow_samples, rotation_weight, goal_weight, perception_steps, perception_resets,
+         perception_path, model_specs, episodes, full_episodes,
          seed_set, noise_scales, threads, workers):
     demos, corpus = pair(demos, "--demos"), pair(corpus, "--corpus")
+    perception_resets = pair(perception_resets, "--perception-resets")
+    if perception_steps and perception_path:
+        raise click.BadParameter("give --perception-steps (train one here) or --perception (reuse one), not both",
+                                 param_hint="--perception")
     try:
         scales = [float(s) for s in noise_scales.split(",")]
     except ValueError:
@@ -92,6 +106,8 @@ def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, flow_sa
         cfg = PretrainConfig(tasks=(task,), use_corpus=use_corpus, model=VLAConfig.from_dict(model), threads=threads,
                              train=TrainConfig(steps=steps, lr=lr, flow_samples=flow_samples,
                                                rotation_weight=rotation_weight, goal_weight=goal_weight, progress=False))
+        perception = PerceptionConfig(steps=perception_steps, resets_critical=perception_resets[0],
+                                      resets_full=perception_resets[1])
     except (TypeError, ValueError) as e:
         raise click.BadParameter(str(e), param_hint="--model / training options") from None
     out = Path(out)
@@ -110,14 +126,24 @@ def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, flow_sa
                                            episodes_full=corpus[1], dart=DartConfig(noise_std=0.0), image_stride=corpus_stride,
                                            workers=workers), out / "corpus" / task)
     timings["corpus_s"] = round(time.perf_counter() - t0 - timings["demos_s"], 1)
+    if perception.enabled and trained is None:
+        perception_path = out / "perception.pt"
+        if not perception_path.exists():
+            t_p = time.perf_counter()
+            rep = run_perception(perception, cfg.model, (task,), perception_path)
+            (out / "perception.json").write_text(json.dumps(rep, indent=1))
+            timings["perception_s"] = round(time.perf_counter() - t_p, 1)
     t1 = time.perf_counter()
     if trained is not None:  # evaluate again (e.g. at other temperatures)
         report = trained
     else:
-        report, _ = run_pretrain(cfg, out / "demos", out / "vla.pt", corpus_root=out / "corpus")
+        report, _ = run_pretrain(cfg, out / "demos", out / "vla.pt", corpus_root=out / "corpus",
+                                 perception_path=perception_path)
         report["train_s"] = round(time.perf_counter() - t1, 1)
         report["args"] = {"demos": demos, "corpus": corpus, "corpus_stride": corpus_stride, "model": model, "steps": steps, "lr": lr,
-                          "flow_samples": flow_samples, "rotation_weight": rotation_weight, "goal_weight": goal_weight}
+                          "flow_samples": flow_samples, "rotation_weight": rotation_weight, "goal_weight": goal_weight,
+                          "perception": str(perception_path) if perception_path else None,
+                          "perception_steps": perception_steps, "perception_resets": perception_resets}
         (out / "train.json").write_text(json.dumps(report, indent=1))
     runs = [(setting, n, scale) for scale in scales for setting, n in (("critical", episodes), ("full", full_episodes)) if n > 0]
     for setting, n, scale in runs:

@@ -24,6 +24,7 @@ from rlt.vla.checkpoint import save_vla
 from rlt.vla.dataset import ChunkDataset
 from rlt.vla.demos import load_training_episodes
 from rlt.vla.model import VLA, VLAConfig
+from rlt.vla.perception import PerceptionConfig, collect_views, load_perception, train_perception
 from rlt.vla.train import TrainConfig, pretrain
 
 TASK_NAMES = ("ethernet", "charger", "screw", "zip_tie")
@@ -37,6 +38,9 @@ class PretrainConfig:
     use_corpus: bool = False  # also train on data/corpus/<task> (generate_corpus); False: the demos alone
     model: VLAConfig = field(default_factory=VLAConfig)  # architecture (fixed for fine-tuning)
     train: TrainConfig = field(default_factory=lambda: TrainConfig(steps=1500))
+    # first train the backbone and goal head to read the goal geometry from the cameras alone, on
+    # reset views of every task (rlt.vla.perception; off while its steps are 0)
+    perception: PerceptionConfig = field(default_factory=PerceptionConfig)
     threads: int = 2  # torch CPU threads
 
     def __post_init__(self):
@@ -56,9 +60,11 @@ def loss_summary(history: dict, key: str) -> dict:
 
 
 def run_pretrain(cfg: PretrainConfig, demo_root: Path | str, out_path: Path | str,
-                 corpus_root: Path | str | None = None) -> tuple[dict, dict]:
+                 corpus_root: Path | str | None = None, perception_path: Path | str | None = None) -> tuple[dict, dict]:
     """Pretrain one generalist VLA on all `cfg.tasks` demos (and corpus, from `corpus_root`, if
-    `cfg.use_corpus`); returns (report, history)."""
+    `cfg.use_corpus`); returns (report, history). With `cfg.perception` enabled its backbone and goal
+    head are first perception-pretrained on the tasks' reset views; `perception_path` starts from
+    such weights made elsewhere instead (rlt.vla.perception.run_perception)."""
     if cfg.use_corpus and corpus_root is None:
         raise ValueError("use_corpus is set but no corpus_root was given")
     torch.set_num_threads(cfg.threads)
@@ -70,11 +76,22 @@ def run_pretrain(cfg: PretrainConfig, demo_root: Path | str, out_path: Path | st
     dataset = ChunkDataset(episodes, chunk_size=cfg.model.chunk_size)
     set_seed(cfg.train.seed)
     vla = VLA(cfg.model)
+    if perception_path is not None:
+        load_perception(vla, perception_path)
     t_load = time.perf_counter() - t0
+    perception = {}
+    if cfg.perception.enabled and perception_path is None:
+        t1 = time.perf_counter()
+        views = collect_views(cfg.tasks, cfg.perception, cfg.model.image_size)
+        p_hist = train_perception(vla, views, cfg.perception, progress=cfg.train.progress)
+        perception = {"perception_views": sum(len(v["goal"]) for v in views), "perception_steps": cfg.perception.steps,
+                      "perception_goal_loss_final": p_hist["goal_loss"][-1],
+                      "perception_seconds": round(time.perf_counter() - t1, 1)}
     history = pretrain(vla, dataset, cfg.train)
-    h = save_vla(vla, out_path, meta={"stage": "pretrain_vla", "tasks": list(cfg.tasks), "corpus": cfg.use_corpus})
+    h = save_vla(vla, out_path, meta={"stage": "pretrain_vla", "tasks": list(cfg.tasks), "corpus": cfg.use_corpus,
+                                      "perception": str(perception_path) if perception_path is not None else None})
     report = {"vla_hash": h, "tasks": list(cfg.tasks), "episodes": len(episodes), "demo_episodes": n_demo,
               "corpus_episodes": len(episodes) - n_demo, "frames": len(dataset),
-              "params": num_params(vla), "steps": cfg.train.steps, **loss_summary(history, "loss"),
+              "params": num_params(vla), "steps": cfg.train.steps, **loss_summary(history, "loss"), **perception,
               "load_seconds": round(t_load, 1), "wall_seconds": round(time.perf_counter() - t0, 1)}
     return report, history

@@ -1,0 +1,217 @@
+"""Perception pretraining: teach the VLA's backbone to read the task geometry from its cameras.
+
+pi0.6's backbone starts from a vision-language model whose pretraining includes spatial grounding
+(where things are, how they are oriented); ours starts from nothing, and behaviour cloning alone did
+not make it read the Ethernet port's yaw from the cameras: every VLA rotated the plug from the hand's
+pose (proprio) instead, and its goal head read the yaw on unseen resets no better than proprio did
+(docs/findings.md, issue 18). The pixels do carry it: a small CNN trained for that target alone reads
+it to under a degree. This stage is the stand-in for that grounding, in simulation, where labels are
+free:
+
+- **Views.** Many cheap reset renders per task (a reset and a render, no episode: ~10 ms each), from
+  the critical-phase reset and the full-task one, on seeds of their own ("perception" stream of
+  `episode_seeds`, disjoint from the demos', the corpus' and every evaluation's).
+- **Labels.** The scripted operator's goal offsets at that reset (`Teleoperator.goal_offsets`: where
+  it commands each hand, relative to the hand's drive target, position and rotation), the same
+  target as the VLA's auxiliary goal head (`VLA.goal_loss`).
+- **Objective.** The backbone and the goal head, images and instruction only: proprio is held at its
+  mean (a zero normalized token), so the geometry can only come from the cameras. No actions, no
+  flow loss; the action expert is untouched.
+
+The VLA's pretraining (`rlt.vla.train.pretrain`) then starts from these weights. Nothing here sees
+an action, a demonstration or an evaluation seed.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import numpy as np
+import torch
+
+from rlt.data.collect import episode_seeds
+from rlt.envs.base import CAMERAS
+from rlt.envs.registry import TASKS, make_env, make_teleop
+from rlt.utils import config_from_dict, set_seed
+from rlt.vla.model import VLA
+from rlt.vla.train import clip_grad, lr_factor, param_groups, TrainConfig
+
+SETTINGS = ("critical", "full")
+
+
+@dataclass
+class PerceptionConfig:
+    """`pretrain_vla.perception` in params.yaml: off while `steps` is 0."""
+
+    resets_critical: int = 6000  # views per task from the critical-phase reset
+    resets_full: int = 0  # views per task from the full-task (home) reset
+    steps: int = 0  # optimizer steps on the goal loss; 0 = no perception pretraining
+    batch_size: int = 64
+    lr: float = 1e-3  # peak AdamW lr (linear warmup, cosine to min_lr_ratio * lr)
+    weight_decay: float = 1e-4
+    warmup_frac: float = 0.05
+    min_lr_ratio: float = 0.05
+    seed: int = 0  # seeds the views' stream and the data order
+
+    def __post_init__(self):
+        for name in ("resets_critical", "resets_full", "steps"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
+                raise ValueError(f"PerceptionConfig.{name} must be an int >= 0, got {v!r}")
+        if self.steps > 0 and self.resets_critical + self.resets_full == 0:
+            raise ValueError("PerceptionConfig: steps > 0 needs resets_critical + resets_full > 0")
+        if not (isinstance(self.batch_size, int) and self.batch_size > 0):
+            raise ValueError(f"PerceptionConfig.batch_size must be a positive int, got {self.batch_size!r}")
+        if not self.lr > 0:
+            raise ValueError(f"PerceptionConfig.lr must be > 0, got {self.lr!r}")
+        for name in ("warmup_frac", "min_lr_ratio"):
+            if not 0.0 <= getattr(self, name) < 1.0:
+                raise ValueError(f"PerceptionConfig.{name} must be in [0, 1), got {getattr(self, name)!r}")
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "PerceptionConfig":
+        return config_from_dict(cls, d)
+
+    @property
+    def enabled(self) -> bool:
+        return self.steps > 0
+
+
+def render_views(task: str, setting: str, n: int, image_size: int, seed: int = 0) -> dict[str, Any]:
+    """`n` reset views of `task` in `setting`: {"images" uint8 (n, 3, S, S, 3), "goal" float32 (n, 12),
+    "instruction" str}. Deterministic given the arguments."""
+    if task not in TASKS:
+        raise ValueError(f"unknown task {task!r}; known: {sorted(TASKS)}")
+    env = make_env(task, setting, image_size=image_size, render=True)
+    images = np.empty((n, len(CAMERAS), image_size, image_size, 3), np.uint8)
+    goals = np.empty((n, 12), np.float32)
+    try:
+        for i, (env_seed, teleop_seed) in enumerate(episode_seeds(seed, task, setting, "perception", n)):
+            obs, _ = env.reset(seed=env_seed)
+            teleop = make_teleop(env, seed=teleop_seed)
+            teleop.act(obs)  # its first command is the goal it will servo to
+            goals[i] = teleop.goal_offsets()
+            images[i] = np.stack([obs[c] for c in CAMERAS])
+        instruction = env.instruction
+    finally:
+        env.close()
+    return {"images": images, "goal": goals, "instruction": instruction}
+
+
+def collect_views(tasks, cfg: PerceptionConfig, image_size: int) -> list[dict[str, Any]]:
+    """Every task's views (one dict per task and setting with views)."""
+    return [render_views(task, setting, n, image_size, cfg.seed)
+            for task in tasks for setting, n in (("critical", cfg.resets_critical), ("full", cfg.resets_full)) if n > 0]
+
+
+def _batch(views: list[dict[str, Any]], picks: list[tuple[int, int]], proprio_dim: int) -> dict[str, Any]:
+    images = np.stack([views[v]["images"][i] for v, i in picks])
+    return {"images": torch.from_numpy(images),
+            "proprio": torch.zeros(len(picks), proprio_dim),  # replaced below by the mean: images only
+            "instruction": [views[v]["instruction"] for v, _ in picks],
+            "goal": torch.from_numpy(np.stack([views[v]["goal"][i] for v, i in picks])),
+            "goal_mask": torch.ones(len(picks), dtype=torch.bool)}
+
+
+def train_perception(vla: VLA, views: list[dict[str, Any]], cfg: PerceptionConfig, progress: bool = False) -> dict[str, list]:
+    """Train `vla`'s backbone and goal head on the goal loss over `views`, proprio held at the VLA's
+    mean (the cameras must carry the geometry). Returns history {"step", "lr", "goal_loss"}."""
+    if not views:
+        raise ValueError("train_perception needs views (collect_views)")
+    set_seed(cfg.seed)
+    modules = torch.nn.ModuleList([vla.backbone, vla.goal_head])
+    sched = TrainConfig(steps=max(cfg.steps, 1), lr=cfg.lr, warmup_frac=cfg.warmup_frac, min_lr_ratio=cfg.min_lr_ratio)
+    # proprio's projection sees only zeros here: leave it out (AdamW would still decay it)
+    frozen = [p for p in vla.backbone.proprio_proj.parameters() if p.requires_grad]
+    for p in frozen:
+        p.requires_grad_(False)
+    opt = torch.optim.AdamW(param_groups(modules, cfg.lr, cfg.weight_decay), lr=cfg.lr)
+    for p in frozen:
+        p.requires_grad_(True)
+    index = [(v, i) for v, view in enumerate(views) for i in range(len(view["goal"]))]
+    gen = torch.Generator().manual_seed(cfg.seed)
+    order = torch.cat([torch.randperm(len(index), generator=gen)
+                       for _ in range(-(-cfg.steps * cfg.batch_size // len(index)))]) if cfg.steps else torch.empty(0)
+    history: dict[str, list] = {"step": [], "lr": [], "goal_loss": []}
+    window: list[float] = []
+    vla.train()
+    t0 = time.perf_counter()
+    for step in range(cfg.steps):
+        f = lr_factor(step, sched)
+        for g in opt.param_groups:
+            g["lr"] = g["peak_lr"] * f
+        picks = [index[int(k)] for k in order[step * cfg.batch_size : (step + 1) * cfg.batch_size]]
+        batch = _batch(views, picks, vla.config.proprio_dim)
+        batch["proprio"] = vla.proprio_mean.expand(len(picks), -1).clone()  # normalized: exactly 0
+        loss = vla.goal_loss(batch)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        clip_grad(modules, 1.0)
+        opt.step()
+        window.append(loss.item())
+        if (step + 1) % 50 == 0 or step + 1 == cfg.steps:
+            history["step"].append(step + 1)
+            history["lr"].append(cfg.lr * f)
+            history["goal_loss"].append(float(np.mean(window)))
+            window = []
+            if progress:
+                print(f"perception step {step + 1}/{cfg.steps} goal loss {history['goal_loss'][-1]:.4f} "
+                      f"({time.perf_counter() - t0:.0f} s)", flush=True)
+    return history
+
+
+@torch.no_grad()
+def goal_errors(vla: VLA, views: dict[str, Any]) -> dict[str, float]:
+    """Median absolute error of the goal head on `views` (one task and setting), right arm: x / y in
+    mm, rz in deg, with proprio held at the mean (as trained here)."""
+    was = vla.training
+    vla.eval()
+    preds = []
+    for s in range(0, len(views["goal"]), 128):
+        n = len(views["goal"][s : s + 128])
+        batch = _batch([views], [(0, i) for i in range(s, s + n)], vla.config.proprio_dim)
+        batch["proprio"] = vla.proprio_mean.expand(n, -1).clone()
+        z = vla.embed(batch)
+        preds.append(vla.predict_goal(z, vla._valid(batch)) / vla.goal_scale)
+    vla.train(was)
+    err = np.abs(torch.cat(preds).numpy() - views["goal"])
+    return {"x_mm": float(np.median(err[:, 6]) * 1e3), "y_mm": float(np.median(err[:, 7]) * 1e3),
+            "rz_deg": float(np.degrees(np.median(err[:, 11])))}
+
+
+def run_perception(cfg: PerceptionConfig, model, tasks, out_path, held_out: int = 200, progress: bool = False) -> dict:
+    """Perception-pretrain a fresh VLA of config `model` on `tasks`' views and save it (a VLA
+    checkpoint whose expert is untrained) to `out_path`; returns a report with the goal head's
+    held-out errors (`held_out` critical resets per task, another seed stream) before and after."""
+    from rlt.vla.checkpoint import save_vla  # checkpoint imports the model only; keep this module light
+
+    if not cfg.enabled:
+        raise ValueError("run_perception: PerceptionConfig.steps is 0 (perception pretraining is off)")
+    t0 = time.perf_counter()
+    views = collect_views(tasks, cfg, model.image_size)
+    tests = {task: render_views(task, "critical", held_out, model.image_size, cfg.seed + 1) for task in tasks}
+    t_render = time.perf_counter() - t0
+    set_seed(cfg.seed)
+    vla = VLA(model)
+    before = {task: goal_errors(vla, v) for task, v in tests.items()}
+    history = train_perception(vla, views, cfg, progress=progress)
+    after = {task: goal_errors(vla, v) for task, v in tests.items()}
+    h = save_vla(vla, out_path, meta={"stage": "perception", "tasks": list(tasks)})
+    return {"vla_hash": h, "tasks": list(tasks), "views": sum(len(v["goal"]) for v in views), "steps": cfg.steps,
+            "goal_loss_final": history["goal_loss"][-1], "held_out_before": before, "held_out_after": after,
+            "render_seconds": round(t_render, 1), "wall_seconds": round(time.perf_counter() - t0, 1)}
+
+
+def load_perception(vla: VLA, path) -> None:
+    """Copy a perception-pretrained backbone and goal head (run_perception's checkpoint) into `vla`;
+    the architectures must match."""
+    from rlt.vla.checkpoint import load_vla
+
+    src = load_vla(path, device="cpu")
+    for name in ("backbone", "goal_head"):
+        try:
+            getattr(vla, name).load_state_dict(getattr(src, name).state_dict())
+        except RuntimeError as e:
+            raise ValueError(f"{path}: its {name} does not match this VLA's config ({e})") from None

@@ -1,0 +1,77 @@
+"""Perception pretraining (rlt.vla.perception): views, labels, the images-only objective, hand-over."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from rlt.data.collect import episode_seeds
+from rlt.vla.model import VLA, VLAConfig
+from rlt.vla.perception import (PerceptionConfig, goal_errors, load_perception, render_views, run_perception,
+                                train_perception)
+
+torch.set_num_threads(1)
+
+TINY = dict(image_size=32, d_model=32, n_layers=1, n_heads=2, stem_channels=8, max_lang_tokens=6, vocab_size=64,
+            expert_d_model=32, expert_layers=1, expert_heads=2, expert_steps_per_token=2)
+
+
+def test_views_are_deterministic_labelled_resets_on_their_own_seeds():
+    a = render_views("ethernet", "critical", 3, 32)
+    b = render_views("ethernet", "critical", 3, 32)
+    assert a["images"].shape == (3, 3, 32, 32, 3) and a["images"].dtype == np.uint8
+    assert np.array_equal(a["images"], b["images"]) and np.array_equal(a["goal"], b["goal"])
+    # the operator commands the right hand toward the port: a nonzero goal that differs per reset
+    assert np.abs(a["goal"][:, 6:9]).sum(1).min() > 0 and not np.allclose(a["goal"][0], a["goal"][1])
+    own = {s for s, _ in episode_seeds(0, "ethernet", "critical", "perception", 50)}
+    for purpose in ("stats", "demos", "corpus"):
+        assert not own & {s for s, _ in episode_seeds(0, "ethernet", "critical", purpose, 50)}
+
+
+def test_training_moves_only_the_backbone_and_goal_head_and_ignores_proprio(tmp_path):
+    views = [render_views("ethernet", "critical", 8, 32)]
+    torch.manual_seed(0)
+    vla = VLA(VLAConfig(**TINY))
+    expert = {k: v.clone() for k, v in vla.expert.state_dict().items()}
+    stem = vla.backbone.stem[0].weight.clone()
+    proj = vla.backbone.proprio_proj.weight.clone()
+    history = train_perception(vla, views, PerceptionConfig(steps=100, batch_size=8, lr=3e-3))
+    assert history["goal_loss"][-1] < history["goal_loss"][0]
+    assert all(torch.equal(v, vla.expert.state_dict()[k]) for k, v in expert.items())
+    assert not torch.equal(stem, vla.backbone.stem[0].weight)
+    # proprio is held at the mean (a zero token), so its projection's weights get no gradient
+    assert torch.equal(proj, vla.backbone.proprio_proj.weight)
+    assert set(goal_errors(vla, views[0])) == {"x_mm", "y_mm", "rz_deg"}
+
+
+def test_run_and_load_hand_the_backbone_to_a_fresh_vla(tmp_path):
+    report = run_perception(PerceptionConfig(steps=2, resets_critical=4, batch_size=4), VLAConfig(**TINY), ("ethernet",),
+                            tmp_path / "p.pt", held_out=4)
+    assert report["views"] == 4 and set(report["held_out_after"]) == {"ethernet"}
+    vla = VLA(VLAConfig(**TINY))
+    load_perception(vla, tmp_path / "p.pt")
+    src = torch.load(tmp_path / "p.pt", weights_only=True)["state_dict"]
+    assert torch.equal(vla.backbone.stem[0].weight, src["backbone.stem.0.weight"])
+    with pytest.raises(ValueError, match="backbone does not match"):
+        load_perception(VLA(VLAConfig(**{**TINY, "d_model": 16})), tmp_path / "p.pt")
+
+
+def test_config_is_checked():
+    with pytest.raises(ValueError, match="resets_critical"):
+        PerceptionConfig(resets_critical=-1)
+    with pytest.raises(ValueError, match="needs resets"):
+        PerceptionConfig(steps=10, resets_critical=0, resets_full=0)
+    with pytest.raises(ValueError, match="steps is 0"):
+        run_perception(PerceptionConfig(), VLAConfig(**TINY), ("ethernet",), "/nonexistent/p.pt")
+
+
+def test_pretrain_params_take_a_perception_section():
+    from rlt.config import from_dict
+    from rlt.vla.recipes import PretrainConfig
+
+    cfg = from_dict(PretrainConfig, {"tasks": ["ethernet"], "perception": {"steps": 5, "resets_critical": 10}})
+    assert cfg.perception.enabled and cfg.perception.resets_critical == 10
+    assert not PretrainConfig().perception.enabled  # off by default: the default pipeline is unchanged
+    with pytest.raises(Exception, match="resets_criticl"):
+        from_dict(PretrainConfig, {"perception": {"resets_criticl": 10}})
