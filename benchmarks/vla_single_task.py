@@ -130,6 +130,7 @@ def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, flow_sa
         perception_path = out / "perception.pt"
         if not perception_path.exists():
             t_p = time.perf_counter()
+            torch.set_num_threads(threads)
             rep = run_perception(perception, cfg.model, (task,), perception_path)
             (out / "perception.json").write_text(json.dumps(rep, indent=1))
             timings["perception_s"] = round(time.perf_counter() - t_p, 1)

@@ -3,7 +3,13 @@
 generate_demos: {episodes_critical: 200, episodes_full: 50}
 # 2.5x the default corpus's 119,751 image frames: ~11 GB as uint8 in pretraining's memory
 generate_corpus: {episodes_critical: 500, episodes_full: 125}
-pretrain_vla: {train: {steps: 30000}}
+# Perception pretraining first (rlt.vla.perception): on single-task Ethernet it took the base from 20-23
+# to 47-56 of 100 critical episodes, with goal conditioning (docs/findings.md, 2026-12-20, late night);
+# not yet measured for the four-task generalist.
+pretrain_vla:
+  train: {steps: 30000, goal_weight: 1.0}
+  model: {goal_conditioning: true}
+  perception: {steps: 10000, resets_critical: 6000, resets_full: 1000}
 finetune_vla: {train: {steps: 5000, alpha: 1.0}}  # the paper fine-tunes the VLA with its RL token
 eval_base: {episodes_full: 50}
 train_online:
