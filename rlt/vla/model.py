@@ -87,10 +87,11 @@ class VLAConfig:
     # Condition the action expert on the goal head's prediction (the operator's goal offsets, read
     # from z; stop-gradient) besides z itself: the expert gets the pose the hand should go to as 12
     # numbers, as a state-based clone gets its geometry, instead of having to find that feature in z
-    # through the flow loss, where the plug's rotation is a small part of the chunk. It did not help
-    # the single-task Ethernet VLA (23 and 21 of 100 vs 20; docs/findings.md, issue 18, 2026-12-20): the
-    # head itself reads the port's yaw no better than proprio does. Off by default, kept for the
-    # measurement. Needs the goal head trained (TrainConfig.goal_weight > 0). False adds no parameters.
+    # through the flow loss, where the plug's rotation is a small part of the chunk. On its own it did
+    # not help the single-task Ethernet VLA (its head read the port's yaw no better than proprio); after
+    # perception pretraining (rlt.vla.perception), when the head reads it from the cameras, it did
+    # (docs/findings.md, issue 18, 2026-12-20). Needs the goal head trained (TrainConfig.goal_weight > 0).
+    # False adds no parameters.
     goal_conditioning: bool = False
     # --- action expert (flow matching) ---
     expert_d_model: int = 128  # expert token width
