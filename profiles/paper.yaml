@@ -5,7 +5,7 @@ generate_demos: {episodes_critical: 200, episodes_full: 50}
 generate_corpus: {episodes_critical: 500, episodes_full: 125}
 # Perception pretraining first (rlt.vla.perception): on single-task Ethernet it took the base from 20-23
 # to 47-56 of 100 critical episodes, with goal conditioning (docs/findings.md, 2026-12-20, late night);
-# not yet measured for the four-task generalist.
+# on the charger it did not help (11 -> 4 of 100); not yet measured for the four-task generalist.
 pretrain_vla:
   train: {steps: 30000, goal_weight: 1.0}
   model: {goal_conditioning: true}
