@@ -29,7 +29,7 @@ def test_views_are_deterministic_labelled_resets_on_their_own_seeds():
         assert not own & {s for s, _ in episode_seeds(0, "ethernet", "critical", purpose, 50)}
 
 
-def test_training_moves_only_the_backbone_and_goal_head_and_ignores_proprio(tmp_path):
+def test_training_moves_only_the_backbone_and_goal_head_and_ignores_proprio():
     views = [render_views("ethernet", "critical", 8, 32)]
     torch.manual_seed(0)
     vla = VLA(VLAConfig(**TINY))
@@ -40,7 +40,7 @@ def test_training_moves_only_the_backbone_and_goal_head_and_ignores_proprio(tmp_
     assert history["goal_loss"][-1] < history["goal_loss"][0]
     assert all(torch.equal(v, vla.expert.state_dict()[k]) for k, v in expert.items())
     assert not torch.equal(stem, vla.backbone.stem[0].weight)
-    # proprio is held at the mean (a zero token), so its projection's weights get no gradient
+    # proprio is held at the mean (a zero input): its projection is left out of the optimizer, not decayed
     assert torch.equal(proj, vla.backbone.proprio_proj.weight)
     assert set(goal_errors(vla, views[0])) == {"x_mm", "y_mm", "rz_deg"}
 
@@ -62,6 +62,8 @@ def test_config_is_checked():
         PerceptionConfig(resets_critical=-1)
     with pytest.raises(ValueError, match="needs resets"):
         PerceptionConfig(steps=10, resets_critical=0, resets_full=0)
+    with pytest.raises(ValueError, match="steps is 0"):
+        train_perception(VLA(VLAConfig(**TINY)), [render_views("ethernet", "critical", 1, 32)], PerceptionConfig())
     with pytest.raises(ValueError, match="steps is 0"):
         run_perception(PerceptionConfig(), VLAConfig(**TINY), ("ethernet",), "/nonexistent/p.pt")
 

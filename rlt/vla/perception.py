@@ -30,15 +30,14 @@ from typing import Any, Mapping
 
 import numpy as np
 import torch
+from tqdm.auto import tqdm
 
 from rlt.data.collect import episode_seeds
 from rlt.envs.base import CAMERAS
 from rlt.envs.registry import TASKS, make_env, make_teleop
 from rlt.utils import config_from_dict, set_seed
 from rlt.vla.model import VLA
-from rlt.vla.train import clip_grad, lr_factor, param_groups, TrainConfig
-
-SETTINGS = ("critical", "full")
+from rlt.vla.train import HistoryLogger, TrainConfig, clip_grad, lr_factor, param_groups, sample_indices
 
 
 @dataclass
@@ -106,10 +105,11 @@ def collect_views(tasks, cfg: PerceptionConfig, image_size: int) -> list[dict[st
             for task in tasks for setting, n in (("critical", cfg.resets_critical), ("full", cfg.resets_full)) if n > 0]
 
 
-def _batch(views: list[dict[str, Any]], picks: list[tuple[int, int]], proprio_dim: int) -> dict[str, Any]:
-    images = np.stack([views[v]["images"][i] for v, i in picks])
-    return {"images": torch.from_numpy(images),
-            "proprio": torch.zeros(len(picks), proprio_dim),  # replaced below by the mean: images only
+def _batch(vla: VLA, views: list[dict[str, Any]], picks) -> dict[str, Any]:
+    """The VLA batch of views `picks` ((view, index) pairs), proprio at the VLA's mean: normalized,
+    exactly zero, so only the cameras (and the instruction) say anything."""
+    return {"images": torch.from_numpy(np.stack([views[v]["images"][i] for v, i in picks])),
+            "proprio": vla.proprio_mean.expand(len(picks), -1).clone(),
             "instruction": [views[v]["instruction"] for v, _ in picks],
             "goal": torch.from_numpy(np.stack([views[v]["goal"][i] for v, i in picks])),
             "goal_mask": torch.ones(len(picks), dtype=torch.bool)}
@@ -118,48 +118,33 @@ def _batch(views: list[dict[str, Any]], picks: list[tuple[int, int]], proprio_di
 def train_perception(vla: VLA, views: list[dict[str, Any]], cfg: PerceptionConfig, progress: bool = False) -> dict[str, list]:
     """Train `vla`'s backbone and goal head on the goal loss over `views`, proprio held at the VLA's
     mean (the cameras must carry the geometry). Returns history {"step", "lr", "goal_loss"}."""
+    if not cfg.enabled:
+        raise ValueError("train_perception: PerceptionConfig.steps is 0 (perception pretraining is off)")
     if not views:
         raise ValueError("train_perception needs views (collect_views)")
     set_seed(cfg.seed)
+    # the schedule, data order and loss history of the VLA's own training loops
+    loop = TrainConfig(steps=cfg.steps, batch_size=cfg.batch_size, lr=cfg.lr, weight_decay=cfg.weight_decay,
+                       warmup_frac=cfg.warmup_frac, min_lr_ratio=cfg.min_lr_ratio, seed=cfg.seed, progress=progress)
     modules = torch.nn.ModuleList([vla.backbone, vla.goal_head])
-    sched = TrainConfig(steps=max(cfg.steps, 1), lr=cfg.lr, warmup_frac=cfg.warmup_frac, min_lr_ratio=cfg.min_lr_ratio)
-    # proprio's projection sees only zeros here: leave it out (AdamW would still decay it)
-    frozen = [p for p in vla.backbone.proprio_proj.parameters() if p.requires_grad]
-    for p in frozen:
-        p.requires_grad_(False)
-    opt = torch.optim.AdamW(param_groups(modules, cfg.lr, cfg.weight_decay), lr=cfg.lr)
-    for p in frozen:
-        p.requires_grad_(True)
+    # proprio's projection only ever sees a zero input here: leave it out (AdamW would still decay it)
+    opt = torch.optim.AdamW(param_groups(modules, cfg.lr, cfg.weight_decay, exclude=vla.backbone.proprio_proj.parameters()),
+                            lr=cfg.lr)
     index = [(v, i) for v, view in enumerate(views) for i in range(len(view["goal"]))]
-    gen = torch.Generator().manual_seed(cfg.seed)
-    order = torch.cat([torch.randperm(len(index), generator=gen)
-                       for _ in range(-(-cfg.steps * cfg.batch_size // len(index)))]) if cfg.steps else torch.empty(0)
-    history: dict[str, list] = {"step": [], "lr": [], "goal_loss": []}
-    window: list[float] = []
+    log = HistoryLogger(loop, ("goal_loss",))
+    bar = tqdm(range(cfg.steps), desc="perception", disable=not progress)
     vla.train()
-    t0 = time.perf_counter()
-    for step in range(cfg.steps):
-        f = lr_factor(step, sched)
+    for step, idx in zip(bar, sample_indices(len(index), loop)):
+        f = lr_factor(step, loop)
         for g in opt.param_groups:
             g["lr"] = g["peak_lr"] * f
-        picks = [index[int(k)] for k in order[step * cfg.batch_size : (step + 1) * cfg.batch_size]]
-        batch = _batch(views, picks, vla.config.proprio_dim)
-        batch["proprio"] = vla.proprio_mean.expand(len(picks), -1).clone()  # normalized: exactly 0
-        loss = vla.goal_loss(batch)
+        loss = vla.goal_loss(_batch(vla, views, [index[int(k)] for k in idx]))
         opt.zero_grad(set_to_none=True)
         loss.backward()
-        clip_grad(modules, 1.0)
+        clip_grad(modules, loop.grad_clip)
         opt.step()
-        window.append(loss.item())
-        if (step + 1) % 50 == 0 or step + 1 == cfg.steps:
-            history["step"].append(step + 1)
-            history["lr"].append(cfg.lr * f)
-            history["goal_loss"].append(float(np.mean(window)))
-            window = []
-            if progress:
-                print(f"perception step {step + 1}/{cfg.steps} goal loss {history['goal_loss'][-1]:.4f} "
-                      f"({time.perf_counter() - t0:.0f} s)", flush=True)
-    return history
+        log.add(step, cfg.lr * f, bar, goal_loss=loss.item())
+    return log.history
 
 
 @torch.no_grad()
@@ -170,9 +155,7 @@ def goal_errors(vla: VLA, views: dict[str, Any]) -> dict[str, float]:
     vla.eval()
     preds = []
     for s in range(0, len(views["goal"]), 128):
-        n = len(views["goal"][s : s + 128])
-        batch = _batch([views], [(0, i) for i in range(s, s + n)], vla.config.proprio_dim)
-        batch["proprio"] = vla.proprio_mean.expand(n, -1).clone()
+        batch = _batch(vla, [views], [(0, i) for i in range(s, min(s + 128, len(views["goal"])))])
         z = vla.embed(batch)
         preds.append(vla.predict_goal(z, vla._valid(batch)) / vla.goal_scale)
     vla.train(was)

@@ -95,25 +95,32 @@ def lr_factor(step: int, cfg: TrainConfig) -> float:
     return cfg.min_lr_ratio + (1.0 - cfg.min_lr_ratio) * 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
 
 
-def param_groups(module: torch.nn.Module, lr: float, weight_decay: float) -> list[dict]:
-    """AdamW groups of `module`'s trainable parameters: decay on Linear/Conv weights only;
-    each group records its `peak_lr` for the schedule."""
-    params = [p for p in module.parameters() if p.requires_grad]
+def param_groups(module: torch.nn.Module, lr: float, weight_decay: float, exclude=()) -> list[dict]:
+    """AdamW groups of `module`'s trainable parameters, less `exclude`: decay on Linear/Conv weights
+    only; each group records its `peak_lr` for the schedule."""
+    skip = {id(p) for p in exclude}
+    params = [p for p in module.parameters() if p.requires_grad and id(p) not in skip]
     ids = {id(m.weight) for m in module.modules() if isinstance(m, (torch.nn.Linear, torch.nn.Conv2d))}
     decay = [p for p in params if id(p) in ids]
     return [{"params": decay, "weight_decay": weight_decay, "peak_lr": lr},
             {"params": [p for p in params if id(p) not in ids], "weight_decay": 0.0, "peak_lr": lr}]
 
 
-def batches(dataset: ChunkDataset, cfg: TrainConfig, device) -> Iterator[tuple[torch.Tensor, dict[str, Any]]]:
-    """`cfg.steps` (frame indices, batch) pairs; sampling without replacement within each pass over the data."""
+def sample_indices(n: int, cfg: TrainConfig) -> Iterator[torch.Tensor]:
+    """`cfg.steps` batches of indices into `n` samples, without replacement within each pass over
+    them, seeded by `cfg.seed`."""
     gen = torch.Generator().manual_seed(cfg.seed)
     order = torch.empty(0, dtype=torch.long)
     need = cfg.steps * cfg.batch_size
     while len(order) < need:
-        order = torch.cat([order, torch.randperm(len(dataset), generator=gen)])
+        order = torch.cat([order, torch.randperm(n, generator=gen)])
     for s in range(cfg.steps):
-        idx = order[s * cfg.batch_size : (s + 1) * cfg.batch_size]
+        yield order[s * cfg.batch_size : (s + 1) * cfg.batch_size]
+
+
+def batches(dataset: ChunkDataset, cfg: TrainConfig, device) -> Iterator[tuple[torch.Tensor, dict[str, Any]]]:
+    """`cfg.steps` (frame indices, batch) pairs (`sample_indices` over the dataset's frames)."""
+    for idx in sample_indices(len(dataset), cfg):
         b = collate_chunks([dataset[int(i)] for i in idx])
         yield idx, {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in b.items()}
 
