@@ -40,8 +40,11 @@ def run(env, policy, seed: int, height: float) -> dict:
             arrival = {"step": env.step_count, "lateral_mm": 1e3 * float(np.hypot(s["tip_x"], s["tip_y"])),
                        "yaw_deg": float(np.degrees(s["yaw_error"]))}
     outcome = "success" if info["success"] else (info["failure_reason"] or "timeout")
+    s = env.task_state()  # where the episode ended: a timeout that hovers differs from one that pushes
+    end = {"lateral_mm": 1e3 * float(np.hypot(s["tip_x"], s["tip_y"])), "depth_mm": 1e3 * float(s["tip_depth"]),
+           "yaw_deg": float(np.degrees(s["yaw_error"]))}
     return {"seed": seed, "outcome": outcome, "steps": env.step_count, "peak_force_n": round(force, 1),
-            "arrival": arrival}
+            "arrival": arrival, "end": end}
 
 
 @click.command()
@@ -76,7 +79,9 @@ def main(task, vla_path, operator, episodes, execute, height, json_out):
             rows.append(run(env, policy, seed, height / 1e3))
             a = rows[-1]["arrival"]
             where = "never arrived" if a is None else f"step {a['step']:3d}  {a['lateral_mm']:4.1f} mm  {a['yaw_deg']:+5.1f} deg"
-            print(f"seed {seed}: {rows[-1]['outcome']:>12}  {where}  peak {rows[-1]['peak_force_n']:5.1f} N", flush=True)
+            e = rows[-1]["end"]
+            print(f"seed {seed}: {rows[-1]['outcome']:>12}  {where}  peak {rows[-1]['peak_force_n']:5.1f} N"
+                  f"  end {e['lateral_mm']:4.1f} mm {e['depth_mm']:+5.1f} mm deep {e['yaw_deg']:+5.1f} deg", flush=True)
     env.close()
     arrived = [r["arrival"] for r in rows if r["arrival"] is not None]
     lat = np.array([a["lateral_mm"] for a in arrived])

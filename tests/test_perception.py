@@ -29,6 +29,18 @@ def test_views_are_deterministic_labelled_resets_on_their_own_seeds():
         assert not own & {s for s, _ in episode_seeds(0, "ethernet", "critical", purpose, 50)}
 
 
+def test_rollout_views_are_taken_along_the_operators_approach():
+    reset = render_views("ethernet", "critical", 4, 32)
+    a = render_views("ethernet", "critical", 4, 32, rollout_steps=60)
+    b = render_views("ethernet", "critical", 4, 32, rollout_steps=60)
+    assert np.array_equal(a["images"], b["images"]) and np.array_equal(a["goal"], b["goal"])
+    # the same resets, moved on by the operator: views (and so labels) differ where it took steps
+    moved = [not np.array_equal(a["images"][i], reset["images"][i]) for i in range(4)]
+    assert any(moved)
+    for i in np.flatnonzero(moved):
+        assert not np.allclose(a["goal"][i], reset["goal"][i])
+
+
 def test_training_moves_only_the_backbone_and_goal_head_and_ignores_proprio():
     views = [render_views("ethernet", "critical", 8, 32)]
     torch.manual_seed(0)
@@ -60,6 +72,8 @@ def test_run_and_load_hand_the_backbone_to_a_fresh_vla(tmp_path):
 def test_config_is_checked():
     with pytest.raises(ValueError, match="resets_critical"):
         PerceptionConfig(resets_critical=-1)
+    with pytest.raises(ValueError, match="rollout_steps"):
+        PerceptionConfig(rollout_steps=1.5)
     with pytest.raises(ValueError, match="needs resets"):
         PerceptionConfig(steps=10, resets_critical=0, resets_full=0)
     with pytest.raises(ValueError, match="steps is 0"):

@@ -10,8 +10,12 @@ free:
 
 - **Views.** Many cheap reset renders per task (a reset and a render, no episode: ~10 ms each), from
   the critical-phase reset and the full-task one, on seeds of their own ("perception" stream of
-  `episode_seeds`, disjoint from the demos', the corpus' and every evaluation's).
-- **Labels.** The scripted operator's goal offsets at that reset (`Teleoperator.goal_offsets`: where
+  `episode_seeds`, disjoint from the demos', the corpus' and every evaluation's). With
+  `rollout_steps` > 0 each view is instead taken a uniformly drawn number of operator steps (0 to
+  `rollout_steps`) into the operator's episode from that reset (unrendered steps, ~1 ms each), so
+  the views also cover the last millimetres above the connector, where the reset's views never go
+  and where a policy's final alignment is decided.
+- **Labels.** The scripted operator's goal offsets at that state (`Teleoperator.goal_offsets`: where
   it commands each hand, relative to the hand's drive target, position and rotation), the same
   target as the VLA's auxiliary goal head (`VLA.goal_loss`).
 - **Objective.** The backbone and the goal head, images and instruction only: proprio is held at its
@@ -46,6 +50,7 @@ class PerceptionConfig:
 
     resets_critical: int = 6000  # views per task from the critical-phase reset
     resets_full: int = 0  # views per task from the full-task (home) reset
+    rollout_steps: int = 0  # each view up to this many operator steps after its reset (0: the reset)
     steps: int = 0  # optimizer steps on the goal loss; 0 = no perception pretraining
     batch_size: int = 64
     lr: float = 1e-3  # peak AdamW lr (linear warmup, cosine to min_lr_ratio * lr)
@@ -55,7 +60,7 @@ class PerceptionConfig:
     seed: int = 0  # seeds the views' stream and the data order
 
     def __post_init__(self):
-        for name in ("resets_critical", "resets_full", "steps"):
+        for name in ("resets_critical", "resets_full", "rollout_steps", "steps"):
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
                 raise ValueError(f"PerceptionConfig.{name} must be an int >= 0, got {v!r}")
@@ -78,21 +83,30 @@ class PerceptionConfig:
         return self.steps > 0
 
 
-def render_views(task: str, setting: str, n: int, image_size: int, seed: int = 0) -> dict[str, Any]:
-    """`n` reset views of `task` in `setting`: {"images" uint8 (n, 3, S, S, 3), "goal" float32 (n, 12),
-    "instruction" str}. Deterministic given the arguments."""
+def render_views(task: str, setting: str, n: int, image_size: int, seed: int = 0,
+                 rollout_steps: int = 0) -> dict[str, Any]:
+    """`n` views of `task` in `setting`: {"images" uint8 (n, 3, S, S, 3), "goal" float32 (n, 12),
+    "instruction" str}, each at its reset or, with `rollout_steps`, a uniformly drawn 0 to
+    `rollout_steps` operator steps after it (fewer where the episode ends first). Deterministic
+    given the arguments."""
     if task not in TASKS:
         raise ValueError(f"unknown task {task!r}; known: {sorted(TASKS)}")
-    env = make_env(task, setting, image_size=image_size, render=True)
+    env = make_env(task, setting, image_size=image_size, render=False)  # render only the view itself
     images = np.empty((n, len(CAMERAS), image_size, image_size, 3), np.uint8)
     goals = np.empty((n, 12), np.float32)
     try:
         for i, (env_seed, teleop_seed) in enumerate(episode_seeds(seed, task, setting, "perception", n)):
             obs, _ = env.reset(seed=env_seed)
             teleop = make_teleop(env, seed=teleop_seed)
-            teleop.act(obs)  # its first command is the goal it will servo to
+            k = int(np.random.default_rng(teleop_seed).integers(0, rollout_steps + 1)) if rollout_steps else 0
+            for _ in range(k):
+                obs, _, terminated, truncated, _ = env.step(teleop.act(obs))
+                if terminated or truncated:
+                    break
+            teleop.act(obs)  # its command here is the goal it servoes to
             goals[i] = teleop.goal_offsets()
-            images[i] = np.stack([obs[c] for c in CAMERAS])
+            frames = env.render_cameras()
+            images[i] = np.stack([frames[c] for c in CAMERAS])
         instruction = env.instruction
     finally:
         env.close()
@@ -101,7 +115,7 @@ def render_views(task: str, setting: str, n: int, image_size: int, seed: int = 0
 
 def collect_views(tasks, cfg: PerceptionConfig, image_size: int) -> list[dict[str, Any]]:
     """Every task's views (one dict per task and setting with views)."""
-    return [render_views(task, setting, n, image_size, cfg.seed)
+    return [render_views(task, setting, n, image_size, cfg.seed, cfg.rollout_steps)
             for task in tasks for setting, n in (("critical", cfg.resets_critical), ("full", cfg.resets_full)) if n > 0]
 
 
@@ -167,14 +181,16 @@ def goal_errors(vla: VLA, views: dict[str, Any]) -> dict[str, float]:
 def run_perception(cfg: PerceptionConfig, model, tasks, out_path, held_out: int = 200, progress: bool = False) -> dict:
     """Perception-pretrain a fresh VLA of config `model` on `tasks`' views and save it (a VLA
     checkpoint whose expert is untrained) to `out_path`; returns a report with the goal head's
-    held-out errors (`held_out` critical resets per task, another seed stream) before and after."""
+    held-out errors (`held_out` critical views per task, drawn as the training views on another seed
+    stream) before and after."""
     from rlt.vla.checkpoint import save_vla  # checkpoint imports the model only; keep this module light
 
     if not cfg.enabled:
         raise ValueError("run_perception: PerceptionConfig.steps is 0 (perception pretraining is off)")
     t0 = time.perf_counter()
     views = collect_views(tasks, cfg, model.image_size)
-    tests = {task: render_views(task, "critical", held_out, model.image_size, cfg.seed + 1) for task in tasks}
+    tests = {task: render_views(task, "critical", held_out, model.image_size, cfg.seed + 1, cfg.rollout_steps)
+             for task in tasks}
     t_render = time.perf_counter() - t0
     set_seed(cfg.seed)
     vla = VLA(model)
