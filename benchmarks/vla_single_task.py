@@ -2,7 +2,8 @@
 
     python benchmarks/vla_single_task.py --task ethernet --out /tmp/vla_eth [--demos 40,10]
         [--corpus 200,0] [--corpus-stride 2] [--steps 5000] [--lr 1e-3] [--flow-samples 4] [--rotation-weight 1]
-        [--goal-weight 0] [--perception-steps 0] [--perception-resets 6000,0] [--perception-rollout 0] [--perception PATH]
+        [--goal-weight 0] [--perception-steps 0] [--perception-resets 6000,0] [--perception-rollout 0] [--perception-rollout-share 0.5]
+        [--perception PATH]
         [--episodes 20] [--full-episodes 0] [--seed-set report] [--model patch_size=2 ...] [--noise-scales 1,0] [--threads 1] [--workers 1]
 
 The measurement behind the base-VLA levers of issue 18 (docs/findings.md): the task's demos
@@ -72,6 +73,8 @@ def pair(value: str, name: str) -> tuple[int, int]:
 @click.option("--perception-resets", default="6000,0", show_default=True, help="Perception views: critical,full resets.")
 @click.option("--perception-rollout", default=0, show_default=True, type=click.IntRange(min=0),
               help="Perception views up to this many operator steps after their reset (PerceptionConfig.rollout_steps).")
+@click.option("--perception-rollout-share", default=0.5, show_default=True, type=click.FloatRange(0.0, 1.0),
+              help="The share of perception views taken along the approach (PerceptionConfig.rollout_share).")
 @click.option("--perception", "perception_path", default=None, type=click.Path(exists=True, dir_okay=False),
               help="Start from this perception checkpoint (run_perception's) instead of training one.")
 @click.option("--model", "model_specs", multiple=True, metavar="KEY=VALUE", help="VLAConfig override (repeatable).")
@@ -85,7 +88,7 @@ def pair(value: str, name: str) -> tuple[int, int]:
 @click.option("--threads", default=1, show_default=True, help="Torch threads for training.")
 @click.option("--workers", default=1, show_default=True, help="Processes for recording and evaluation.")
 def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, flow_samples, rotation_weight, goal_weight, perception_steps, perception_resets,
-         perception_rollout, perception_path, model_specs, episodes, full_episodes,
+         perception_rollout, perception_rollout_share, perception_path, model_specs, episodes, full_episodes,
          seed_set, noise_scales, threads, workers):
     demos, corpus = pair(demos, "--demos"), pair(corpus, "--corpus")
     perception_resets = pair(perception_resets, "--perception-resets")
@@ -109,7 +112,8 @@ def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, flow_sa
                              train=TrainConfig(steps=steps, lr=lr, flow_samples=flow_samples,
                                                rotation_weight=rotation_weight, goal_weight=goal_weight, progress=False))
         perception = PerceptionConfig(steps=perception_steps, resets_critical=perception_resets[0],
-                                      resets_full=perception_resets[1], rollout_steps=perception_rollout)
+                                      resets_full=perception_resets[1], rollout_steps=perception_rollout,
+                                      rollout_share=perception_rollout_share)
     except (TypeError, ValueError) as e:
         raise click.BadParameter(str(e), param_hint="--model / training options") from None
     out = Path(out)
@@ -147,7 +151,7 @@ def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, flow_sa
                           "flow_samples": flow_samples, "rotation_weight": rotation_weight, "goal_weight": goal_weight,
                           "perception": str(perception_path) if perception_path else None,
                           "perception_steps": perception_steps, "perception_resets": perception_resets,
-                          "perception_rollout": perception_rollout}
+                          "perception_rollout": perception_rollout, "perception_rollout_share": perception_rollout_share}
         (out / "train.json").write_text(json.dumps(report, indent=1))
     runs = [(setting, n, scale) for scale in scales for setting, n in (("critical", episodes), ("full", full_episodes)) if n > 0]
     for setting, n, scale in runs:

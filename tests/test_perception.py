@@ -31,8 +31,10 @@ def test_views_are_deterministic_labelled_resets_on_their_own_seeds():
 
 def test_rollout_views_are_taken_along_the_operators_approach():
     reset = render_views("ethernet", "critical", 4, 32)
-    a = render_views("ethernet", "critical", 4, 32, rollout_steps=60)
-    b = render_views("ethernet", "critical", 4, 32, rollout_steps=60)
+    a = render_views("ethernet", "critical", 4, 32, rollout_steps=60, rollout_share=1.0)
+    b = render_views("ethernet", "critical", 4, 32, rollout_steps=60, rollout_share=1.0)
+    assert np.array_equal(render_views("ethernet", "critical", 4, 32, rollout_steps=60, rollout_share=0.0)["images"],
+                          reset["images"])
     assert np.array_equal(a["images"], b["images"]) and np.array_equal(a["goal"], b["goal"])
     # the same resets, moved on by the operator: views (and so labels) differ where it took steps
     moved = [not np.array_equal(a["images"][i], reset["images"][i]) for i in range(4)]
@@ -74,6 +76,8 @@ def test_config_is_checked():
         PerceptionConfig(resets_critical=-1)
     with pytest.raises(ValueError, match="rollout_steps"):
         PerceptionConfig(rollout_steps=1.5)
+    with pytest.raises(ValueError, match="rollout_share"):
+        PerceptionConfig(rollout_share=1.5)
     with pytest.raises(ValueError, match="needs resets"):
         PerceptionConfig(steps=10, resets_critical=0, resets_full=0)
     with pytest.raises(ValueError, match="steps is 0"):

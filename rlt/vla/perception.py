@@ -11,10 +11,11 @@ free:
 - **Views.** Many cheap reset renders per task (a reset and a render, no episode: ~10 ms each), from
   the critical-phase reset and the full-task one, on seeds of their own ("perception" stream of
   `episode_seeds`, disjoint from the demos', the corpus' and every evaluation's). With
-  `rollout_steps` > 0 each view is instead taken a uniformly drawn number of operator steps (0 to
-  `rollout_steps`) into the operator's episode from that reset (unrendered steps, ~1 ms each), so
-  the views also cover the last millimetres above the connector, where the reset's views never go
-  and where a policy's final alignment is decided.
+  `rollout_steps` > 0 a share `rollout_share` of them is instead taken a uniformly drawn 1 to
+  `rollout_steps` operator steps into the operator's episode from that reset (unrendered steps,
+  ~1-2 ms each), so the views also cover the last millimetres above the connector, where the
+  reset's views never go and where a policy's final alignment is decided; the rest stay at the
+  reset, where the first and largest correction (the yaw) is read.
 - **Labels.** The scripted operator's goal offsets at that state (`Teleoperator.goal_offsets`: where
   it commands each hand, relative to the hand's drive target, position and rotation), the same
   target as the VLA's auxiliary goal head (`VLA.goal_loss`).
@@ -50,7 +51,8 @@ class PerceptionConfig:
 
     resets_critical: int = 6000  # views per task from the critical-phase reset
     resets_full: int = 0  # views per task from the full-task (home) reset
-    rollout_steps: int = 0  # each view up to this many operator steps after its reset (0: the reset)
+    rollout_steps: int = 0  # views up to this many operator steps after their reset (0: at the reset)
+    rollout_share: float = 0.5  # the share of views taken along the approach when rollout_steps > 0
     steps: int = 0  # optimizer steps on the goal loss; 0 = no perception pretraining
     batch_size: int = 64
     lr: float = 1e-3  # peak AdamW lr (linear warmup, cosine to min_lr_ratio * lr)
@@ -66,6 +68,8 @@ class PerceptionConfig:
                 raise ValueError(f"PerceptionConfig.{name} must be an int >= 0, got {v!r}")
         if self.steps > 0 and self.resets_critical + self.resets_full == 0:
             raise ValueError("PerceptionConfig: steps > 0 needs resets_critical + resets_full > 0")
+        if not 0.0 <= self.rollout_share <= 1.0:
+            raise ValueError(f"PerceptionConfig.rollout_share must be in [0, 1], got {self.rollout_share!r}")
         if not (isinstance(self.batch_size, int) and self.batch_size > 0):
             raise ValueError(f"PerceptionConfig.batch_size must be a positive int, got {self.batch_size!r}")
         if not self.lr > 0:
@@ -84,11 +88,11 @@ class PerceptionConfig:
 
 
 def render_views(task: str, setting: str, n: int, image_size: int, seed: int = 0,
-                 rollout_steps: int = 0) -> dict[str, Any]:
+                 rollout_steps: int = 0, rollout_share: float = 0.5) -> dict[str, Any]:
     """`n` views of `task` in `setting`: {"images" uint8 (n, 3, S, S, 3), "goal" float32 (n, 12),
-    "instruction" str}, each at its reset or, with `rollout_steps`, a uniformly drawn 0 to
-    `rollout_steps` operator steps after it (fewer where the episode ends first). Deterministic
-    given the arguments."""
+    "instruction" str}, each at its reset or, with `rollout_steps`, with probability
+    `rollout_share` a uniformly drawn 1 to `rollout_steps` operator steps after it (fewer where the
+    episode ends first). Deterministic given the arguments."""
     if task not in TASKS:
         raise ValueError(f"unknown task {task!r}; known: {sorted(TASKS)}")
     env = make_env(task, setting, image_size=image_size, render=False)  # render only the view itself
@@ -98,7 +102,8 @@ def render_views(task: str, setting: str, n: int, image_size: int, seed: int = 0
         for i, (env_seed, teleop_seed) in enumerate(episode_seeds(seed, task, setting, "perception", n)):
             obs, _ = env.reset(seed=env_seed)
             teleop = make_teleop(env, seed=teleop_seed)
-            k = int(np.random.default_rng(teleop_seed).integers(0, rollout_steps + 1)) if rollout_steps else 0
+            rng = np.random.default_rng(teleop_seed)
+            k = int(rng.integers(1, rollout_steps + 1)) if rollout_steps and rng.random() < rollout_share else 0
             for _ in range(k):
                 obs, _, terminated, truncated, _ = env.step(teleop.act(obs))
                 if terminated or truncated:
@@ -115,7 +120,7 @@ def render_views(task: str, setting: str, n: int, image_size: int, seed: int = 0
 
 def collect_views(tasks, cfg: PerceptionConfig, image_size: int) -> list[dict[str, Any]]:
     """Every task's views (one dict per task and setting with views)."""
-    return [render_views(task, setting, n, image_size, cfg.seed, cfg.rollout_steps)
+    return [render_views(task, setting, n, image_size, cfg.seed, cfg.rollout_steps, cfg.rollout_share)
             for task in tasks for setting, n in (("critical", cfg.resets_critical), ("full", cfg.resets_full)) if n > 0]
 
 
@@ -189,8 +194,8 @@ def run_perception(cfg: PerceptionConfig, model, tasks, out_path, held_out: int 
         raise ValueError("run_perception: PerceptionConfig.steps is 0 (perception pretraining is off)")
     t0 = time.perf_counter()
     views = collect_views(tasks, cfg, model.image_size)
-    tests = {task: render_views(task, "critical", held_out, model.image_size, cfg.seed + 1, cfg.rollout_steps)
-             for task in tasks}
+    tests = {task: render_views(task, "critical", held_out, model.image_size, cfg.seed + 1, cfg.rollout_steps,
+                                cfg.rollout_share) for task in tasks}
     t_render = time.perf_counter() - t0
     set_seed(cfg.seed)
     vla = VLA(model)
