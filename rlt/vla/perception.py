@@ -167,9 +167,9 @@ def train_perception(vla: VLA, views: list[dict[str, Any]], cfg: PerceptionConfi
 
 
 @torch.no_grad()
-def goal_errors(vla: VLA, views: dict[str, Any]) -> dict[str, float]:
-    """Median absolute error of the goal head on `views` (one task and setting), right arm: x / y in
-    mm, rz in deg, with proprio held at the mean (as trained here)."""
+def goal_predictions(vla: VLA, views: dict[str, Any]) -> np.ndarray:
+    """The goal head's (n, 12) predictions on `views` (one task and setting), in the labels' units,
+    with proprio held at the mean (as trained here)."""
     was = vla.training
     vla.eval()
     preds = []
@@ -178,7 +178,12 @@ def goal_errors(vla: VLA, views: dict[str, Any]) -> dict[str, float]:
         z = vla.embed(batch)
         preds.append(vla.predict_goal(z, vla._valid(batch)) / vla.goal_scale)
     vla.train(was)
-    err = np.abs(torch.cat(preds).numpy() - views["goal"])
+    return torch.cat(preds).numpy()
+
+
+def goal_errors(vla: VLA, views: dict[str, Any]) -> dict[str, float]:
+    """Median absolute error of the goal head on `views`, right arm: x / y in mm, rz in deg."""
+    err = np.abs(goal_predictions(vla, views) - views["goal"])
     return {"x_mm": float(np.median(err[:, 6]) * 1e3), "y_mm": float(np.median(err[:, 7]) * 1e3),
             "rz_deg": float(np.degrees(np.median(err[:, 11])))}
 
