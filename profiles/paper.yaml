@@ -6,6 +6,8 @@ generate_corpus: {episodes_critical: 500, episodes_full: 125}
 # Perception pretraining first (rlt.vla.perception): on single-task Ethernet it took the base from 20-23
 # to 47-56 of 100 critical episodes, with goal conditioning (docs/findings.md, 2026-12-20, late night);
 # on the charger it did not help (11 -> 4 of 100); not yet measured for the four-task generalist.
+# Its full-task views: single-task Ethernet with 2000 of them and 200 full-task corpus episodes at 5000
+# steps still never grasped (0/20 handed over; docs/findings.md, 2026-12-21); kept for the longer run.
 pretrain_vla:
   train: {steps: 30000, goal_weight: 1.0}
   model: {goal_conditioning: true}
