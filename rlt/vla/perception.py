@@ -13,7 +13,7 @@ free:
   `episode_seeds`, disjoint from the demos', the corpus' and every evaluation's). With
   `rollout_steps` > 0 a share `rollout_share` of them is instead taken a uniformly drawn 1 to
   `rollout_steps` operator steps into the operator's episode from that reset (unrendered steps,
-  ~1-2 ms each), so the views also cover the last millimetres above the connector, where the
+  ~2 ms each with the operator), so the views also cover the last millimetres above the connector, where the
   reset's views never go and where a policy's final alignment is decided; the rest stay at the
   reset, where the first and largest correction (the yaw) is read.
 - **Labels.** The scripted operator's goal offsets at that state (`Teleoperator.goal_offsets`: where
