@@ -15,7 +15,9 @@ free:
   `rollout_steps` operator steps into the operator's episode from that reset (unrendered steps,
   ~2 ms each with the operator), so the views also cover the last millimetres above the connector, where the
   reset's views never go and where a policy's final alignment is decided; the rest stay at the
-  reset, where the first and largest correction (the yaw) is read.
+  reset, where the first and largest correction (the yaw) is read. On single-task Ethernet they did
+  not help (docs/findings.md, 2026-12-21): the VLA's own goal loss already teaches the last
+  millimetres. Off by default.
 - **Labels.** The scripted operator's goal offsets at that state (`Teleoperator.goal_offsets`: where
   it commands each hand, relative to the hand's drive target, position and rotation), the same
   target as the VLA's auxiliary goal head (`VLA.goal_loss`).
