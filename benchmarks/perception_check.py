@@ -20,14 +20,14 @@ from rlt.envs.registry import TASKS
 from rlt.vla.checkpoint import load_vla
 from rlt.vla.perception import goal_predictions, render_views
 
-RIGHT = (6, 7, 11)  # the right arm's x, y, rz in the 12 goal offsets
+X, Y, RZ = 6, 7, 11  # the right arm's x, y, rz in the 12 goal offsets
 
 
 def summary(pred: np.ndarray, goal: np.ndarray) -> str:
     err = np.abs(pred - goal)
-    corr = [np.corrcoef(pred[:, k], goal[:, k])[0, 1] for k in RIGHT]
-    return (f"x / y {1e3 * np.median(err[:, 6]):.2f} / {1e3 * np.median(err[:, 7]):.2f} mm, "
-            f"rz {np.degrees(np.median(err[:, 11])):.2f} deg; corr {' / '.join(f'{c:.2f}' for c in corr)}")
+    corr = [np.corrcoef(pred[:, k], goal[:, k])[0, 1] for k in (X, Y, RZ)]
+    return (f"x / y {1e3 * np.median(err[:, X]):.2f} / {1e3 * np.median(err[:, Y]):.2f} mm, "
+            f"rz {np.degrees(np.median(err[:, RZ])):.2f} deg; corr {' / '.join(f'{c:.2f}' for c in corr)}")
 
 
 @click.command()
@@ -45,7 +45,7 @@ def main(paths, task, views, rollout):
     sets = {"reset": render_views(task, "critical", views, size, seed=1),
             "approach": render_views(task, "critical", views, size, seed=1, rollout_steps=rollout, rollout_share=1.0)}
     g = sets["approach"]["goal"]
-    near = np.hypot(g[:, 6], g[:, 7]) < 0.003
+    near = np.hypot(g[:, X], g[:, Y]) < 0.003
     print(f"{task}: {views} reset views, {views} approach views (1-{rollout} steps), {near.sum()} of them within 3 mm; "
           f"CPU {torch.backends.cpu.get_cpu_capability()}")
     for path, vla in zip(paths, vlas):

@@ -7,7 +7,8 @@ Runs critical-phase episodes on eval_base's first `--episodes` fixed seeds (the 
 runs it: re-planning every `--execute` steps at temperature 1; or the teleoperator, for reference)
 and records, per episode, the plug's offset from the opening when its tip first comes within
 `--height` mm above the mouth plane (`task_state()`'s tip_x, tip_y, tip_depth, yaw_error: the
-connector tasks, ethernet and charger), the peak contact force on the part and how the episode ended.
+connector tasks, ethernet and charger), the peak contact force on the part, how the episode ended
+and where (the same offsets and depth at its last step: a timeout that hovers from one that presses).
 The success count alone does not say whether a lever sharpened the final alignment: this does.
 """
 

@@ -73,7 +73,7 @@ def pair(value: str, name: str) -> tuple[int, int]:
 @click.option("--perception-resets", default="6000,0", show_default=True, help="Perception views: critical,full resets.")
 @click.option("--perception-rollout", default=0, show_default=True, type=click.IntRange(min=0),
               help="Perception views up to this many operator steps after their reset (PerceptionConfig.rollout_steps).")
-@click.option("--perception-rollout-share", default=0.5, show_default=True, type=click.FloatRange(0.0, 1.0),
+@click.option("--perception-rollout-share", default=PerceptionConfig.rollout_share, show_default=True, type=click.FloatRange(0.0, 1.0),
               help="The share of perception views taken along the approach (PerceptionConfig.rollout_share).")
 @click.option("--perception", "perception_path", default=None, type=click.Path(exists=True, dir_okay=False),
               help="Start from this perception checkpoint (run_perception's) instead of training one.")

@@ -13,9 +13,9 @@ free:
   `episode_seeds`, disjoint from the demos', the corpus' and every evaluation's). With
   `rollout_steps` > 0 a share `rollout_share` of them is instead taken a uniformly drawn 1 to
   `rollout_steps` operator steps into the operator's episode from that reset (unrendered steps,
-  ~2 ms each with the operator), so the views also cover the last millimetres above the connector, where the
-  reset's views never go and where a policy's final alignment is decided; the rest stay at the
-  reset, where the first and largest correction (the yaw) is read. On single-task Ethernet they did
+  ~2 ms each with the operator), so the views also cover the last millimetres above the connector,
+  where the reset's views never go and where a policy's final alignment is decided; the rest stay
+  at the reset, where the first and largest correction (the yaw) is read. On single-task Ethernet they did
   not help (docs/findings.md, 2026-12-21): the VLA's own goal loss already teaches the last
   millimetres. Off by default.
 - **Labels.** The scripted operator's goal offsets at that state (`Teleoperator.goal_offsets`: where
@@ -90,7 +90,7 @@ class PerceptionConfig:
 
 
 def render_views(task: str, setting: str, n: int, image_size: int, seed: int = 0,
-                 rollout_steps: int = 0, rollout_share: float = 0.5) -> dict[str, Any]:
+                 rollout_steps: int = 0, rollout_share: float = PerceptionConfig.rollout_share) -> dict[str, Any]:
     """`n` views of `task` in `setting`: {"images" uint8 (n, 3, S, S, 3), "goal" float32 (n, 12),
     "instruction" str}, each at its reset or, with `rollout_steps`, with probability
     `rollout_share` a uniformly drawn 1 to `rollout_steps` operator steps after it (fewer where the
