@@ -31,18 +31,34 @@ from torch import nn
 
 from rlt.data.collect import DartConfig, Perturbation
 from rlt.envs.registry import TASKS, make_env, make_teleop
+from rlt.envs.scene import HAND_SIDES
 from rlt.rl.online import EVAL_SEED_SETS, evaluation_seeds
 
 H = 50  # the VLA's chunk length: the same targets it is trained on
 DEMO_SEED0 = 7_000_000
 
 
+def grasp_state(env) -> list[float]:
+    """Per graspable part: its grasp site relative to its hand's (m, world axes), its yaw (cos,
+    sin) and whether it is held: what the full task's approach and grasp need (task_state describes
+    the fit only)."""
+    out = []
+    for g in env.graspables:
+        hand = env.data.site_xpos[env._grasp_site[HAND_SIDES.index(g.side)]]
+        q = env.body_quat(g.body)
+        yaw = np.arctan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2))
+        out += [*(env.site_pos(f"{g.body}_grasp") - hand), np.cos(yaw), np.sin(yaw), float(env.is_grasped(g.body))]
+    return out
+
+
 def features(env, obs, noise: dict[str, float] | None = None) -> np.ndarray:
-    """Proprio + task_state, with `noise` (key -> offset) added to the task_state features."""
+    """Proprio + task_state (+ grasp_state in the full task), with `noise` (key -> offset) added to
+    the task_state features."""
     state = env.task_state()
     for key, offset in (noise or {}).items():
         state[key] += offset
-    return np.concatenate([obs["proprio"], list(state.values())]).astype(np.float32)
+    extra = grasp_state(env) if env.setting == "full" else []
+    return np.concatenate([obs["proprio"], list(state.values()), extra]).astype(np.float32)
 
 
 class ChunkExecutor:
@@ -166,12 +182,15 @@ def evaluate(env, policy, seeds: list[int], execute: int, noise: dict[str, float
     for s in seeds:
         obs, info = env.reset(seed=s)
         run = ChunkExecutor(policy, execute, noise, seed=s, noise_per=noise_per)
+        reached = False
         while True:
             obs, _, terminated, truncated, info = env.step(run(env, obs))
+            reached |= bool(info["critical_phase"])
             if terminated or truncated:
                 break
         outcome = "success" if info["success"] else (info.get("failure_reason") or "timeout")
         ends[outcome] += 1
+        ends["reached_critical"] += reached
         final[outcome].append(list(env.task_state().values()))
     keys = list(env.task_state())
     return ends, {o: dict(zip(keys, np.median(v, 0).round(4).tolist())) for o, v in final.items()}
@@ -179,7 +198,9 @@ def evaluate(env, policy, seeds: list[int], execute: int, noise: dict[str, float
 
 @click.command()
 @click.option("--task", default="ethernet", show_default=True, type=click.Choice(sorted(TASKS)))
-@click.option("--demos", default=200, show_default=True, help="Successful critical-phase teleop episodes.")
+@click.option("--setting", default="critical", show_default=True, type=click.Choice(["critical", "full"]),
+              help="Demos and evaluation from the critical-phase or the full-task reset.")
+@click.option("--demos", default=200, show_default=True, help="Successful teleop episodes.")
 @click.option("--label", default="executed", show_default=True, type=click.Choice(["executed", "intended"]))
 @click.option("--dart", default=0.0, show_default=True, help="DART burst size on the executed action (0 = off).")
 @click.option("--dagger-rounds", default=0, show_default=True,
@@ -193,13 +214,13 @@ def evaluate(env, policy, seeds: list[int], execute: int, noise: dict[str, float
               help="Evaluation-time Gaussian noise on a task_state feature (repeatable).")
 @click.option("--noise-per", default="replan", show_default=True, type=click.Choice(["replan", "episode"]),
               help="Draw the noise afresh at every re-plan, or once per episode (a steady misreading).")
-def main(task, demos, label, dart, dagger_rounds, dagger_episodes, steps, execute, episodes, seed_set, noise_specs,
+def main(task, setting, demos, label, dart, dagger_rounds, dagger_episodes, steps, execute, episodes, seed_set, noise_specs,
          noise_per):
     torch.set_num_threads(1)
     prefixes = [int(e) for e in execute.split(",")]
     if any(not 1 <= e <= H for e in prefixes):
         raise click.BadParameter(f"each prefix must be in [1, {H}], got {execute}", param_hint="--execute")
-    env = make_env(task, "critical", render=False)
+    env = make_env(task, setting, render=False)
     env.reset(seed=0)
     keys = list(env.task_state())  # task_state needs a reset scene
     noise = {}
@@ -220,14 +241,14 @@ def main(task, demos, label, dart, dagger_rounds, dagger_episodes, steps, execut
         dx, dy, dm = dagger_round(env, policy, dagger_episodes, max(prefixes), label, 8_000_000 + r * dagger_episodes)
         x, y, m = np.concatenate([x, dx]), np.concatenate([y, dy]), np.concatenate([m, dm])
         policy, loss = train(x, y, m, steps)
-    print(f"{task}: {demos} demos ({len(x)} frames, {t1 - t0:.0f} s), label {label}, DART {dart}, {dagger_rounds} DAgger rounds x {dagger_episodes}, {steps} steps, noise {noise} per {noise_per} "
+    print(f"{task} ({setting}): {demos} demos ({len(x)} frames, {t1 - t0:.0f} s), label {label}, DART {dart}, {dagger_rounds} DAgger rounds x {dagger_episodes}, {steps} steps, noise {noise} per {noise_per} "
           f"({time.time() - t1:.0f} s, final loss {loss:.3f}), CPU {torch.backends.cpu.get_cpu_capability()}")
-    seeds = evaluation_seeds("critical", episodes, seed_set)
+    seeds = evaluation_seeds(setting, episodes, seed_set)
     for e in prefixes:
         ends, final = evaluate(env, policy, seeds, e, noise, noise_per)
         print(f"  execute {e:>2}: {ends['success']}/{episodes} success  {dict(ends.most_common())}", flush=True)
         for outcome, state in final.items():
-            if outcome != "success":
+            if outcome not in ("success", "reached_critical"):
                 print(f"      {outcome} episodes end at (median task_state): {state}")
 
 

@@ -171,6 +171,33 @@ class Teleoperator:
                 out[6 * i + 3 : 6 * i + 6] = rotation_error(quat, cmd.quat)
         return out
 
+    # Grasping a part from the table (every task's operator). It comes in along the approach axis
+    # through a funnel: the stand-off grows with the hand's distance off that axis, so it lines up
+    # as it comes in and is never low while off (a hard switch between "hover 4 cm back" and
+    # "descend" made states between the two that no demo visits, and a policy cloned from it at
+    # C = 10 closed its jaws 1-2 cm off, docs/findings.md, 2026-12-21); and it slows down for the
+    # last centimetres, as a person does before closing, so one open-loop chunk cannot carry the
+    # hand through the jaws' capture radius.
+    GRASP_STANDOFF = 0.04  # m back along the approach axis while far off it
+    GRASP_FUNNEL = 4.0  # stand-off (m) per m of off-axis distance
+    GRASP_SLOW_ZONE = 0.015  # m from the grasp pose where it slows down
+    GRASP_SLOW_SPEED = 0.25  # fraction of the max delta there
+
+    def grasp_command(self, env: BimanualEnv, side: str, body: str, hand_target, quat, back,
+                      close_within: float) -> ArmCommand:
+        """Move `side`'s hand to `hand_target` (the pose that holds `body`), coming in along `back`
+        (unit, from the part towards the wrist), and close once its grasp site is within
+        `close_within` of the part's."""
+        hand_target, back = np.asarray(hand_target, float), np.asarray(back, float)
+        pos, _ = env.hand_pose(side)
+        d = pos - hand_target
+        off_axis = float(np.linalg.norm(d - (d @ back) * back))
+        target = hand_target + min(self.GRASP_STANDOFF, self.GRASP_FUNNEL * off_axis) * back
+        close = np.linalg.norm(env.site_pos(f"{side}_grasp") - env.site_pos(f"{body}_grasp")) < close_within
+        slow = np.linalg.norm(d) < self.GRASP_SLOW_ZONE
+        return ArmCommand(pos=target, quat=quat, grip=1.0 if close else -1.0,
+                          speed=self.GRASP_SLOW_SPEED if slow else None)
+
     def _servo(self, env: BimanualEnv, side: str, cmd: ArmCommand, critical: bool) -> np.ndarray:
         """Proportional servo to the commanded pose with a speed limit, in normalized units.
 

@@ -410,11 +410,6 @@ class ChargerTeleop(Teleoperator):
 
     def _grasp_command(self, env: ChargerEnv) -> ArmCommand:
         """Approach the plug from above with open fingers, close when the grasp site is reached."""
-        grasp = env.site_pos("plug_grasp")
         hand_q = euler_to_quat(0, 0, _yaw_of(env.body_quat("plug")))
-        hand_target = grasp + np.array([0, 0, 0.05])
-        pos, _ = env.hand_pose("right")
-        close = np.linalg.norm(env.site_pos("right_grasp") - grasp) < 0.006
-        above = np.linalg.norm((pos - hand_target)[:2]) < 0.004
-        target = hand_target if above else hand_target + np.array([0, 0, 0.04])
-        return ArmCommand(pos=target, quat=hand_q, grip=1.0 if close else -1.0)
+        hand_target = env.site_pos("plug_grasp") + np.array([0, 0, 0.05])
+        return self.grasp_command(env, "right", "plug", hand_target, hand_q, (0, 0, 1), close_within=0.006)

@@ -229,14 +229,9 @@ class EthernetTeleop(Teleoperator):
         left = ArmCommand(pos=np.array(scene.HOME_POS["left"]), quat=np.array([1.0, 0, 0, 0]))
         mouth = np.array([*env.port_xy, PORT_TOP])
         if not env.is_grasped("plug"):
-            grasp = env.site_pos("plug_grasp")
-            hand_q = env.body_quat("plug")
-            hand_target = grasp + np.array([0, 0, 0.05])
-            pos, _ = env.hand_pose("right")
-            close = np.linalg.norm(env.site_pos("right_grasp") - grasp) < 0.004
-            above = np.linalg.norm((pos - hand_target)[:2]) < 0.003
-            target = hand_target if above else hand_target + np.array([0, 0, 0.04])
-            return {"left": left, "right": ArmCommand(pos=target, quat=hand_q, grip=1.0 if close else -1.0)}
+            hand_target = env.site_pos("plug_grasp") + np.array([0, 0, 0.05])
+            return {"left": left, "right": self.grasp_command(env, "right", "plug", hand_target, env.body_quat("plug"),
+                                                              (0, 0, 1), close_within=0.004)}
         p = env.plug_tip_in_port()
         lateral = np.hypot(p[0], p[1])
         moving = np.linalg.norm(env.data.qvel[env.model.jnt_dofadr[env.model.joint("plug_free").id]:][:3]) > 0.003

@@ -477,13 +477,9 @@ class ScrewTeleop(Teleoperator):
         self._hold = None
         if not env.is_grasped("driver"):
             self.descending = False
-            grasp = env.site_pos("driver_grasp")
-            hand_target = grasp + np.array([0, 0, 0.05])
-            pos, _ = env.hand_pose("right")
-            close = np.linalg.norm(env.site_pos("right_grasp") - grasp) < 0.006
-            above = np.linalg.norm((pos - hand_target)[:2]) < 0.004
-            target = hand_target if above else hand_target + np.array([0, 0, 0.04])
-            return {"left": left, "right": ArmCommand(pos=target, quat=np.array([1.0, 0, 0, 0]), grip=1.0 if close else -1.0)}
+            hand_target = env.site_pos("driver_grasp") + np.array([0, 0, 0.05])
+            return {"left": left, "right": self.grasp_command(env, "right", "driver", hand_target, np.array([1.0, 0, 0, 0]),
+                                                              (0, 0, 1), close_within=0.006)}
         tip = env.site_pos("driver_tip")
         if np.linalg.norm(tip[:2] - env.holder_xy) < 0.02 and tip[2] < HOLDER_TOP + 0.01:
             # Still in the holder: lift it straight out before going anywhere.

@@ -333,12 +333,7 @@ class ZipTieTeleop(Teleoperator):
         q = quat_mul(env.body_quat(body), quat_conj(in_hand))
         hand_target = grasp - quat_rotate(q, HAND_GRASP)
         back = quat_rotate(q, [0, 0, 1.0])  # from the fingertips towards the wrist
-        pos, _ = env.hand_pose(side)
-        d = pos - hand_target
-        off_axis = np.linalg.norm(d - (d @ back) * back)
-        close = np.linalg.norm(env.site_pos(f"{side}_grasp") - grasp) < 0.006
-        target = hand_target if off_axis < 0.004 else hand_target + 0.04 * back
-        return ArmCommand(pos=target, quat=q, grip=1.0 if close else -1.0)
+        return self.grasp_command(env, side, body, hand_target, q, back, close_within=0.006)
 
     def _move_object(self, env: ZipTieEnv, side: str, point_now, point_goal, axis_now, axis_goal, **kw) -> ArmCommand:
         """Hand pose that carries a held object's point and axis to their goals (rigid grasp)."""
