@@ -4,7 +4,8 @@
         [--corpus 200,0] [--corpus-stride 2] [--steps 5000] [--lr 1e-3] [--flow-samples 4] [--rotation-weight 1]
         [--goal-weight 0] [--perception-steps 0] [--perception-resets 6000,0] [--perception-rollout 0] [--perception-rollout-share 0.5]
         [--perception PATH]
-        [--episodes 20] [--full-episodes 0] [--seed-set report] [--model patch_size=2 ...] [--noise-scales 1,0] [--threads 1] [--workers 1]
+        [--episodes 20] [--full-episodes 0] [--approach-execute-steps 10] [--seed-set report]
+        [--model patch_size=2 ...] [--noise-scales 1,0] [--threads 1] [--workers 1]
 
 The measurement behind the base-VLA levers of issue 18 (docs/findings.md): the task's demos
 (`generate_demos`, critical,full counts) and a DART-free operator corpus (`generate_corpus`) are
@@ -81,6 +82,8 @@ def pair(value: str, name: str) -> tuple[int, int]:
 @click.option("--episodes", default=20, show_default=True, type=click.IntRange(min=0), help="Critical-phase evaluation episodes (eval_base's seeds).")
 @click.option("--full-episodes", default=0, show_default=True, type=click.IntRange(min=0),
               help="Full-task evaluation episodes (eval_base's seeds): success, hand-overs and furthest phases.")
+@click.option("--approach-execute-steps", default=None, type=click.IntRange(1, 50),
+              help="Re-plan every this many steps before the critical-phase detector fires (default: C = 10).")
 @click.option("--seed-set", default="report", show_default=True, type=click.Choice(["report", "tuning"]),
               help="Evaluation seeds: eval_base's (report) or the range no reported number uses (tuning).")
 @click.option("--noise-scales", default="1", show_default=True,
@@ -89,7 +92,7 @@ def pair(value: str, name: str) -> tuple[int, int]:
 @click.option("--workers", default=1, show_default=True, help="Processes for recording and evaluation.")
 def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, flow_samples, rotation_weight, goal_weight, perception_steps, perception_resets,
          perception_rollout, perception_rollout_share, perception_path, model_specs, episodes, full_episodes,
-         seed_set, noise_scales, threads, workers):
+         approach_execute_steps, seed_set, noise_scales, threads, workers):
     demos, corpus = pair(demos, "--demos"), pair(corpus, "--corpus")
     perception_resets = pair(perception_resets, "--perception-resets")
     if perception_steps and perception_path:
@@ -156,10 +159,12 @@ def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, flow_sa
     runs = [(setting, n, scale) for scale in scales for setting, n in (("critical", episodes), ("full", full_episodes)) if n > 0]
     for setting, n, scale in runs:
         t2 = time.perf_counter()
-        rows = evaluate_vla(str(out / "vla.pt"), task, setting, n, workers=workers, noise_scale=scale, seed_set=seed_set)
+        rows = evaluate_vla(str(out / "vla.pt"), task, setting, n, workers=workers, noise_scale=scale, seed_set=seed_set,
+                            approach_execute_steps=approach_execute_steps)
         ends = collections.Counter(r["outcome"] for r in rows)
         result = {"task": task, **report["args"], "frames": report["frames"], "loss_final": report["loss_final"],
-                  "setting": setting, "seed_set": seed_set, "noise_scale": scale, "success": ends["success"], "episodes": n,
+                  "setting": setting, "seed_set": seed_set, "noise_scale": scale,
+                  "approach_execute_steps": approach_execute_steps or 10, "success": ends["success"], "episodes": n,
                   "ends": dict(ends.most_common()), "handed_over": sum(r["handed_over"] for r in rows),
                   "furthest_phase": dict(collections.Counter(r["furthest_phase"] for r in rows).most_common()),
                   "cpu": torch.backends.cpu.get_cpu_capability(),

@@ -46,7 +46,8 @@ def main(task: str, params_path: str, vla_dir: str, report_dir: str) -> None:
         if n:
             with tqdm(total=n, desc=f"eval_base {task}/{setting}", unit="ep", file=sys.stderr) as bar:
                 rows += evaluate_vla(str(vla_path), task, setting, n, cfg.execute_steps, cfg.workers,
-                                     progress=lambda row: bar.update(1))
+                                     progress=lambda row: bar.update(1),
+                                     approach_execute_steps=cfg.approach_execute_steps)
             click.echo(f"eval_base {task}/{setting}: {sum(r['success'] for r in rows if r['setting'] == setting)}"
                        f"/{n} successes", err=True)
     df = pd.DataFrame(rows)
@@ -59,6 +60,7 @@ def main(task: str, params_path: str, vla_dir: str, report_dir: str) -> None:
     # NaN (e.g. mean seconds of successes when there are none) is not valid JSON: write null.
     summary = summarize(df).astype(object).where(lambda d: d.notna(), None)
     write_json(out / "metrics.json", {"task": task, "vla": str(vla_path), "execute_steps": cfg.execute_steps,
+                                      "approach_execute_steps": cfg.approach_execute_steps or cfg.execute_steps,
                                       "wall_seconds": round(time.perf_counter() - t0, 1),
                                       "settings": {r["setting"]: r for r in summary.to_dict("records")},
                                       "episode_ends": episode_ends(df)})

@@ -129,3 +129,36 @@ def test_pretrain_names_missing_demos(tmp_path):
     result = CliRunner().invoke(pretrain_vla.main, ["--params", str(params), "--demos", str(tmp_path / "none"),
                                                     "--out", str(tmp_path / "base.pt")])
     assert result.exit_code != 0 and "missing input" in result.output and "ethernet" in result.output
+
+
+def test_phase_cadence_replans_at_the_approach_cadence_until_the_detector_fires_then_at_C():
+    from rlt.eval.vla_eval import PhaseCadence
+    from rlt.rl.online import replans_next
+
+    class Env:
+        critical_latched = False
+
+    class Chunks:  # VLAPolicy's re-planning rule, recording when it re-plans
+        def __init__(self):
+            self.execute_steps, self.chunk, self.index, self.replans = 10, None, 0, []
+
+        def reset(self, seed=None):
+            self.chunk, self.index = None, 0
+
+        def act(self, t):
+            if replans_next(self):
+                self.chunk, self.index = "chunk", 0
+                self.replans.append(t)
+            self.index += 1
+            return t
+
+    env, base = Env(), Chunks()
+    policy = PhaseCadence(base, base, env, approach=3, critical=10)
+    for episode in range(2):
+        policy.reset()
+        base.replans = []
+        env.critical_latched = False
+        for t in range(31):
+            env.critical_latched = t >= 10  # the detector fires at step 10 (mid-chunk) and stays latched
+            policy.act(t)
+        assert base.replans == [0, 3, 6, 9, 10, 20, 30]  # a fresh chunk at the handoff, then every C

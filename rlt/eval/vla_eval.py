@@ -28,6 +28,9 @@ class EvalBaseConfig:
     execute_steps: int = 10  # chunk prefix executed open loop before re-planning: 10 = RLT's C, the
     #   cadence of RLT's reference, so the base and RLT are compared at the same re-planning rate
     #   (issue 19: at 20 the base was handicapped; zip tie 0.08 at 20 vs 0.18 at 10 over 50 seeds)
+    approach_execute_steps: int | None = None  # the cadence before the critical-phase detector fires
+    #   (full task: approach, grasp, transport), where the base drives in RLT's episodes too
+    #   (train_online.execute_steps); None = execute_steps. See PhaseCadence.
     workers: int = 2  # parallel evaluation processes
 
     def __post_init__(self):
@@ -35,6 +38,8 @@ class EvalBaseConfig:
             raise ValueError("episodes_critical and episodes_full must be >= 0")
         if not 1 <= self.execute_steps <= 50:
             raise ValueError(f"execute_steps must be in [1, 50], got {self.execute_steps}")
+        if self.approach_execute_steps is not None and not 1 <= self.approach_execute_steps <= 50:
+            raise ValueError(f"approach_execute_steps must be None or in [1, 50], got {self.approach_execute_steps}")
         if self.workers < 1:
             raise ValueError(f"workers must be >= 1, got {self.workers}")
 
@@ -57,6 +62,33 @@ class RenderOnReplan:
         return self.policy.act(with_images(self.env, obs) if replans_next(self.policy) else obs)
 
 
+class PhaseCadence:
+    """The base VLA's re-planning cadence by phase: every `approach` steps until the critical-phase
+    detector fires, then every `critical` (RLT's C). Reaching and grasping a part asks for closed
+    loop: a clone of the operator from the exact state reached the critical phase in 42 of 50
+    full-task episodes re-planning every 5 steps and in 17 of 50 every 10 (docs/findings.md,
+    2026-12-21), and before the handoff the base VLA drives in RLT's episodes too, so this does
+    not favour either side. At the handoff it re-plans, as RLT computes its reference there.
+    `actor` is what acts (e.g. RenderOnReplan around `policy`)."""
+
+    def __init__(self, actor, policy, env, approach: int, critical: int):
+        self.actor, self.policy, self.env = actor, policy, env
+        self.approach, self.critical = approach, critical
+        self.was_critical = False
+
+    def reset(self, seed=None):
+        self.actor.reset(seed)
+        self.was_critical = False
+
+    def act(self, obs):
+        critical = bool(self.env.critical_latched)
+        self.policy.execute_steps = self.critical if critical else self.approach
+        if critical and not self.was_critical and self.policy.chunk is not None:
+            self.policy.index = self.policy.execute_steps  # the handoff: a fresh chunk from here
+        self.was_critical = critical
+        return self.actor.act(obs)
+
+
 class _Callback:
     """In-process stand-in for the workers' queue: `put` calls the progress callback."""
 
@@ -65,7 +97,7 @@ class _Callback:
 
 
 def _worker(args) -> list[dict]:
-    vla_path, task, setting, seeds, execute_steps, noise_scale, labels, done = args
+    vla_path, task, setting, seeds, execute_steps, approach_execute_steps, noise_scale, labels, done = args
     import torch
 
     from rlt.vla.checkpoint import load_vla
@@ -74,8 +106,10 @@ def _worker(args) -> list[dict]:
     torch.set_num_threads(1)
     vla = load_vla(vla_path, device="cpu")
     env = make_env(task, setting, image_size=vla.config.image_size, render=False)
-    policy = RenderOnReplan(VLAPolicy(vla, execute_steps=execute_steps, instruction=env.instruction,
-                                        noise_scale=noise_scale), env)
+    base = VLAPolicy(vla, execute_steps=execute_steps, instruction=env.instruction, noise_scale=noise_scale)
+    policy = RenderOnReplan(base, env)
+    if approach_execute_steps not in (None, execute_steps):
+        policy = PhaseCadence(policy, base, env, approach_execute_steps, execute_steps)
     with torch.no_grad():
         rows = evaluate(env, policy, seeds, progress=done.put if done is not None else None, **labels)
     env.close()
@@ -84,23 +118,27 @@ def _worker(args) -> list[dict]:
 
 def evaluate_vla(vla_path: str, task: str, setting: str, n_episodes: int, execute_steps: int = 10,
                  workers: int = 2, method: str = "base", progress: Callable[[dict], None] | None = None,
-                 noise_scale: float = 1.0, seed_set: str = "report") -> list[dict]:
+                 noise_scale: float = 1.0, seed_set: str = "report",
+                 approach_execute_steps: int | None = None) -> list[dict]:
     """Per-episode rows of the VLA at `vla_path` on `n_episodes` fixed evaluation seeds;
     `progress(row)` is called as each episode ends (from this process, whichever worker ran it).
     `noise_scale` is the policy's flow-noise temperature (VLAPolicy). `seed_set` "report" gives
     eval_base's seeds (the ones RLT's final round uses too), "tuning" the range no reported number
-    uses (for choosing a recipe)."""
+    uses (for choosing a recipe). `approach_execute_steps` (None: `execute_steps`) is the cadence
+    before the critical-phase detector fires (PhaseCadence)."""
     seeds = evaluation_seeds(setting, n_episodes, seed_set)
     labels = {"task": task, "method": method, "setting": setting}
     shards = [seeds[i::workers] for i in range(workers) if seeds[i::workers]]
     if len(shards) <= 1:
         done = _Callback(progress) if progress else None
-        parts = [_worker((str(vla_path), task, setting, s, execute_steps, noise_scale, labels, done)) for s in shards]
+        parts = [_worker((str(vla_path), task, setting, s, execute_steps, approach_execute_steps, noise_scale, labels, done))
+                 for s in shards]
     else:
         ctx = mp.get_context("spawn")
         with ctx.Manager() as manager, ctx.Pool(len(shards)) as pool:
             done = manager.Queue() if progress else None
-            jobs = [(str(vla_path), task, setting, s, execute_steps, noise_scale, labels, done) for s in shards]
+            jobs = [(str(vla_path), task, setting, s, execute_steps, approach_execute_steps, noise_scale, labels, done)
+                    for s in shards]
             result = pool.map_async(_worker, jobs)
             while progress and not result.ready():
                 try:
