@@ -99,6 +99,11 @@ eval_base:  # rlt.eval.vla_eval.EvalBaseConfig
   # chunk prefix executed open loop before re-planning: 10 = RLT's C (RLT's reference re-plans every
   # 10 steps); at 20 the base was handicapped (zip tie 0.08 vs 0.18 at 10 over 50 seeds, issue 19)
   execute_steps: 10
+  # the cadence before the critical-phase detector fires (full task: reach, grasp, carry), where the
+  # base drives in RLT's episodes too (train_online.approach_execute_steps): a clone of the operator
+  # from the exact state reached the critical phase in 42 of 50 full-task episodes re-planning every
+  # 5 steps, 17 of 50 every 10 (benchmarks/bc_ceiling.py --setting full; docs/findings.md, 2026-12-21)
+  approach_execute_steps: 5
   workers: 2
 
 warmup:  # rlt.rl.online.WarmupConfig (per task; Alg. 1 "t < N_warm"); buffer geometry from train_online.rlt
@@ -138,7 +143,8 @@ train_online:  # rlt.rl.online.TrainOnlineConfig (DVC matrix: task x seed); size
   episodes_critical: 20  # training episodes from the critical-phase reset
   episodes_full: {screw: 5, zip_tie: 5}  # then full-task episodes with the critical-phase handoff (paper App.)
   initial_updates: 500  # learner updates on the warmup data before the actor first acts
-  execute_steps: 10  # base-VLA chunk prefix in the full task's pre-critical phase (= eval_base's)
+  execute_steps: 10  # base-VLA chunk prefix before re-planning (= eval_base's, RLT's C)
+  approach_execute_steps: 5  # the base's cadence in the full task before the handoff (= eval_base's)
   eval_every: 5  # training episodes between evaluation rounds (plus one at the end)
   eval_episodes: 10  # deterministic-actor episodes per intermediate round: the first 10 of eval_base's seeds
   # The final round: every setting of the schedule on eval_base's seeds and counts, so RLT and the

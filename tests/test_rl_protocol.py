@@ -31,6 +31,8 @@ def test_defaults_are_fp32_and_standardized(params):
 def test_base_and_rlt_are_compared_at_the_same_cadence_and_on_the_same_episodes(params):
     online, base, _ = params
     assert base.execute_steps == online.rlt.chunk == online.execute_steps == 10
+    # before the handoff the base drives the full task in RLT's episodes and in eval_base's alike
+    assert base.approach_execute_steps == online.approach_execute_steps
     assert (online.final_eval_episodes, online.final_eval_episodes_full) == (base.episodes_critical, base.episodes_full)
     for setting, n in (("critical", base.episodes_critical), ("full", base.episodes_full)):
         assert evaluation_seeds(setting, n) == eval_seeds(n, EVAL_SETTING_BASE[setting])  # eval_base's seeds

@@ -5,7 +5,7 @@
     learning starts: `initial_updates` updates on the warmup data, so the actor never acts
               before it has been trained (an untrained actor is a random tanh MLP, not the VLA);
     each training episode:
-      full-task setting: the base VLA (prefix of `execute_steps` per chunk) runs until the
+      full-task setting: the base VLA (prefix of `approach_execute_steps` per chunk) runs until the
               critical-phase detector fires, then control passes to RL (critical-phase handoff);
               critical-phase setting: RL runs from the reset;
       every chunk boundary: the frozen VLA gives x = (z_rl, proprio) and the reference chunk;
@@ -101,8 +101,10 @@ class TrainOnlineConfig:
     episodes_critical: int = 40  # training episodes from the critical-phase reset
     episodes_full: dict[str, int] = field(default_factory=dict)  # task -> full-task episodes after those
     initial_updates: int = 500  # learner updates on the warmup data before the actor first acts
-    execute_steps: int = 10  # base-VLA chunk prefix before re-planning (full-task pre-critical
-    #   phase); 10 = RLT's C and eval_base's cadence, so the base is the same policy everywhere
+    execute_steps: int = 10  # base-VLA chunk prefix before re-planning: 10 = RLT's C and eval_base's
+    #   cadence, so the base is the same policy everywhere (the baselines' base uses it)
+    approach_execute_steps: int | None = None  # the base's cadence in the full task's pre-critical
+    #   phase, where it drives before the handoff; None = execute_steps; = eval_base's (PhaseCadence)
     eval_every: int = 10  # training episodes between evaluation rounds (and one at the end)
     eval_episodes: int = 10  # episodes per intermediate evaluation round (the first of the fixed seeds)
     final_eval_episodes: int = 50  # critical-phase episodes of the final round: eval_base's 50 seeds
@@ -138,6 +140,8 @@ class TrainOnlineConfig:
         for k in ("eval_every", "checkpoint_every", "threads", "execute_steps"):
             if getattr(self, k) < 1:
                 raise ValueError(f"{k} must be >= 1, got {getattr(self, k)!r}")
+        if self.approach_execute_steps is not None and not 1 <= self.approach_execute_steps <= 50:
+            raise ValueError(f"approach_execute_steps must be None or in [1, 50], got {self.approach_execute_steps!r}")
         for t, n in self.episodes_full.items():
             if not isinstance(n, int) or n < 0:
                 raise ValueError(f"episodes_full.{t} must be an int >= 0, got {n!r}")
@@ -449,8 +453,8 @@ def train_online(cfg: TrainOnlineConfig, task: str, seed: int, vla: VLA, rl_toke
     schedule = cfg.schedule(task)
     ckpt_path = Path(checkpoint_path)
 
-    ro = make_rollout(task, vla, rl_token, rcfg, "critical", cfg.env, cfg.teleop, cfg.interventions, cfg.execute_steps,
-                      state_factory=state_factory)
+    ro = make_rollout(task, vla, rl_token, rcfg, "critical", cfg.env, cfg.teleop, cfg.interventions,
+                      cfg.approach_execute_steps or cfg.execute_steps, state_factory=state_factory)
     agent, buf = ro.agent, ro.buffer
     rng = np.random.default_rng(seed)  # batch sampling
     s = {"episode": 0, "warmup_episode": 0, "learning": None, "robot_steps": 0, "data_steps": 0,
