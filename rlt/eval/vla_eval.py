@@ -30,7 +30,7 @@ class EvalBaseConfig:
     #   (issue 19: at 20 the base was handicapped; zip tie 0.08 at 20 vs 0.18 at 10 over 50 seeds)
     approach_execute_steps: int | None = None  # the cadence before the critical-phase detector fires
     #   (full task: approach, grasp, transport), where the base drives in RLT's episodes too
-    #   (train_online.execute_steps); None = execute_steps. See PhaseCadence.
+    #   (train_online.approach_execute_steps); None = execute_steps. See PhaseCadence.
     workers: int = 2  # parallel evaluation processes
 
     def __post_init__(self):
@@ -65,10 +65,10 @@ class RenderOnReplan:
 class PhaseCadence:
     """The base VLA's re-planning cadence by phase: every `approach` steps until the critical-phase
     detector fires, then every `critical` (RLT's C). Reaching and grasping a part asks for closed
-    loop: a clone of the operator from the exact state reached the critical phase in 42 of 50
-    full-task episodes re-planning every 5 steps and in 17 of 50 every 10 (docs/findings.md,
-    2026-12-21), and before the handoff the base VLA drives in RLT's episodes too, so this does
-    not favour either side. At the handoff it re-plans, as RLT computes its reference there.
+    loop: at 10 steps an open-loop prefix moves the hand further than the jaws' capture radius, and
+    even a clone of the operator that sees the exact state rarely hands over (docs/findings.md,
+    2026-12-21). Before the handoff the base VLA drives in RLT's episodes too, so this does not
+    favour either side. At the handoff it re-plans, as RLT computes its reference there.
     `actor` is what acts (e.g. RenderOnReplan around `policy`)."""
 
     def __init__(self, actor, policy, env, approach: int, critical: int):
