@@ -49,3 +49,19 @@ def test_a_tiny_run_end_to_end(bc):
 def test_bad_prefix_is_refused_first(bc):
     res = CliRunner().invoke(bc.main, ["--execute", "0,10"])
     assert res.exit_code == 2 and "--execute" in res.output
+
+
+def test_full_task_state_adds_each_parts_pose_relative_to_its_hand(bc):
+    from rlt.envs import make_env
+
+    env = make_env("zip_tie", "full", render=False)
+    obs, _ = env.reset(seed=3)
+    f = bc.features(env, obs)
+    assert len(f) == len(obs["proprio"]) + len(env.task_state()) + 6 * len(env.graspables)  # 2 parts here
+    g = env.graspables[1]
+    offset = env.site_pos(f"{g.body}_grasp") - env.site_pos(f"{g.side}_grasp")
+    np.testing.assert_allclose(bc.grasp_state(env)[6:9], offset, atol=1e-6)
+    assert bc.grasp_state(env)[11] == 0.0  # nothing held at the home reset
+    crit = make_env("zip_tie", "critical", render=False)
+    obs, _ = crit.reset(seed=3)
+    assert len(bc.features(crit, obs)) == len(obs["proprio"]) + len(crit.task_state())  # the critical state as before
