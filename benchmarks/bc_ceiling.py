@@ -31,7 +31,7 @@ from torch import nn
 
 from rlt.data.collect import DartConfig, Perturbation
 from rlt.envs.registry import TASKS, make_env, make_teleop
-from rlt.envs.scene import HAND_SIDES
+from rlt.envs.geometry import yaw_of
 from rlt.rl.online import EVAL_SEED_SETS, evaluation_seeds
 
 H = 50  # the VLA's chunk length: the same targets it is trained on
@@ -44,10 +44,9 @@ def grasp_state(env) -> list[float]:
     the fit only)."""
     out = []
     for g in env.graspables:
-        hand = env.data.site_xpos[env._grasp_site[HAND_SIDES.index(g.side)]]
-        q = env.body_quat(g.body)
-        yaw = np.arctan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2))
-        out += [*(env.site_pos(f"{g.body}_grasp") - hand), np.cos(yaw), np.sin(yaw), float(env.is_grasped(g.body))]
+        yaw = yaw_of(env.body_quat(g.body))
+        out += [*(env.site_pos(f"{g.body}_grasp") - env.site_pos(f"{g.side}_grasp")), np.cos(yaw), np.sin(yaw),
+                float(env.is_grasped(g.body))]
     return out
 
 
@@ -176,9 +175,10 @@ def train(x, y, m, steps: int, seed: int = 0):
 
 
 def evaluate(env, policy, seeds: list[int], execute: int, noise: dict[str, float] | None = None,
-             noise_per: str = "replan") -> tuple[collections.Counter, dict]:
-    """Outcome counts, and per outcome the median final `task_state` (where those episodes ended)."""
-    ends, final = collections.Counter(), collections.defaultdict(list)
+             noise_per: str = "replan") -> tuple[collections.Counter, dict, int]:
+    """Outcome counts, per outcome the median final `task_state` (where those episodes ended), and
+    how many episodes reached the critical phase (the handoff: the full task's measure)."""
+    ends, final, handed_over = collections.Counter(), collections.defaultdict(list), 0
     for s in seeds:
         obs, info = env.reset(seed=s)
         run = ChunkExecutor(policy, execute, noise, seed=s, noise_per=noise_per)
@@ -190,10 +190,10 @@ def evaluate(env, policy, seeds: list[int], execute: int, noise: dict[str, float
                 break
         outcome = "success" if info["success"] else (info.get("failure_reason") or "timeout")
         ends[outcome] += 1
-        ends["reached_critical"] += reached
+        handed_over += reached
         final[outcome].append(list(env.task_state().values()))
     keys = list(env.task_state())
-    return ends, {o: dict(zip(keys, np.median(v, 0).round(4).tolist())) for o, v in final.items()}
+    return ends, {o: dict(zip(keys, np.median(v, 0).round(4).tolist())) for o, v in final.items()}, handed_over
 
 
 @click.command()
@@ -245,10 +245,11 @@ def main(task, setting, demos, label, dart, dagger_rounds, dagger_episodes, step
           f"({time.time() - t1:.0f} s, final loss {loss:.3f}), CPU {torch.backends.cpu.get_cpu_capability()}")
     seeds = evaluation_seeds(setting, episodes, seed_set)
     for e in prefixes:
-        ends, final = evaluate(env, policy, seeds, e, noise, noise_per)
-        print(f"  execute {e:>2}: {ends['success']}/{episodes} success  {dict(ends.most_common())}", flush=True)
+        ends, final, handed_over = evaluate(env, policy, seeds, e, noise, noise_per)
+        print(f"  execute {e:>2}: {ends['success']}/{episodes} success, {handed_over}/{episodes} reached the critical "
+              f"phase  {dict(ends.most_common())}", flush=True)
         for outcome, state in final.items():
-            if outcome not in ("success", "reached_critical"):
+            if outcome != "success":
                 print(f"      {outcome} episodes end at (median task_state): {state}")
 
 

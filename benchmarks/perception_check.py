@@ -18,9 +18,10 @@ import torch
 
 from rlt.envs.registry import TASKS
 from rlt.vla.checkpoint import load_vla
+from rlt.vla.perception import RIGHT_RZ as RZ
+from rlt.vla.perception import RIGHT_X as X
+from rlt.vla.perception import RIGHT_Y as Y
 from rlt.vla.perception import goal_predictions, render_views
-
-X, Y, RZ = 6, 7, 11  # the right arm's x, y, rz in the 12 goal offsets
 
 
 def summary(pred: np.ndarray, goal: np.ndarray) -> str:

@@ -6,6 +6,7 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 import yaml
@@ -132,32 +133,23 @@ def test_pretrain_names_missing_demos(tmp_path):
 
 
 def test_phase_cadence_replans_at_the_approach_cadence_until_the_detector_fires_then_at_C():
+    from types import SimpleNamespace
+
     from rlt.eval.vla_eval import PhaseCadence
-    from rlt.rl.online import replans_next
+    from rlt.vla.policy import VLAPolicy
 
-    class Env:
-        critical_latched = False
+    class Counted(VLAPolicy):  # VLAPolicy's own re-planning rule; the chunk itself does not matter
+        def reference_chunk(self, obs, instruction, noise=None):
+            self.replans.append(obs)
+            return np.zeros((50, 14), np.float32)
 
-    class Chunks:  # VLAPolicy's re-planning rule, recording when it re-plans
-        def __init__(self):
-            self.execute_steps, self.chunk, self.index, self.replans = 10, None, 0, []
-
-        def reset(self, seed=None):
-            self.chunk, self.index = None, 0
-
-        def act(self, t):
-            if replans_next(self):
-                self.chunk, self.index = "chunk", 0
-                self.replans.append(t)
-            self.index += 1
-            return t
-
-    env, base = Env(), Chunks()
-    policy = PhaseCadence(base, base, env, approach=3, critical=10)
+    stub = SimpleNamespace(config=SimpleNamespace(chunk_size=50, action_dim=14))
+    stub.eval = lambda: stub
+    env, base = SimpleNamespace(critical_latched=False), Counted(stub, execute_steps=10)
+    policy = PhaseCadence(base, base, env, approach=3)
     for episode in range(2):
         policy.reset()
         base.replans = []
-        env.critical_latched = False
         for t in range(31):
             env.critical_latched = t >= 10  # the detector fires at step 10 (mid-chunk) and stays latched
             policy.act(t)

@@ -62,3 +62,9 @@ def euler_to_quat(rx: float, ry: float, rz: float) -> np.ndarray:
     qy = axis_angle_to_quat([0, ry, 0])
     qz = axis_angle_to_quat([0, 0, rz])
     return quat_mul(qz, quat_mul(qy, qx))
+
+
+def yaw_of(q) -> float:
+    """Yaw of a (nearly upright) body: heading of its x axis in the table plane (rad)."""
+    x = quat_rotate(q, [1.0, 0.0, 0.0])
+    return float(np.arctan2(x[1], x[0]))

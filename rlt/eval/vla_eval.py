@@ -64,16 +64,16 @@ class RenderOnReplan:
 
 class PhaseCadence:
     """The base VLA's re-planning cadence by phase: every `approach` steps until the critical-phase
-    detector fires, then every `critical` (RLT's C). Reaching and grasping a part asks for closed
+    detector fires, then every `policy.execute_steps` as it was made (RLT's C). Reaching and grasping a part asks for closed
     loop: at 10 steps an open-loop prefix moves the hand further than the jaws' capture radius, and
     even a clone of the operator that sees the exact state rarely hands over (docs/findings.md,
     2026-12-21). Before the handoff the base VLA drives in RLT's episodes too, so this does not
     favour either side. At the handoff it re-plans, as RLT computes its reference there.
     `actor` is what acts (e.g. RenderOnReplan around `policy`)."""
 
-    def __init__(self, actor, policy, env, approach: int, critical: int):
+    def __init__(self, actor, policy, env, approach: int):
         self.actor, self.policy, self.env = actor, policy, env
-        self.approach, self.critical = approach, critical
+        self.approach, self.critical = approach, policy.execute_steps
         self.was_critical = False
 
     def reset(self, seed=None):
@@ -83,8 +83,8 @@ class PhaseCadence:
     def act(self, obs):
         critical = bool(self.env.critical_latched)
         self.policy.execute_steps = self.critical if critical else self.approach
-        if critical and not self.was_critical and self.policy.chunk is not None:
-            self.policy.index = self.policy.execute_steps  # the handoff: a fresh chunk from here
+        if critical and not self.was_critical:
+            self.policy.reset()  # the handoff: a fresh chunk from here (the flow noise runs on)
         self.was_critical = critical
         return self.actor.act(obs)
 
@@ -109,7 +109,7 @@ def _worker(args) -> list[dict]:
     base = VLAPolicy(vla, execute_steps=execute_steps, instruction=env.instruction, noise_scale=noise_scale)
     policy = RenderOnReplan(base, env)
     if approach_execute_steps not in (None, execute_steps):
-        policy = PhaseCadence(policy, base, env, approach_execute_steps, execute_steps)
+        policy = PhaseCadence(policy, base, env, approach_execute_steps)
     with torch.no_grad():
         rows = evaluate(env, policy, seeds, progress=done.put if done is not None else None, **labels)
     env.close()

@@ -183,11 +183,14 @@ def goal_predictions(vla: VLA, views: dict[str, Any]) -> np.ndarray:
     return torch.cat(preds).numpy()
 
 
+RIGHT_X, RIGHT_Y, RIGHT_RZ = 6, 7, 11  # the right arm's x, y, rz among the 12 goal offsets
+
+
 def goal_errors(vla: VLA, views: dict[str, Any]) -> dict[str, float]:
     """Median absolute error of the goal head on `views`, right arm: x / y in mm, rz in deg."""
     err = np.abs(goal_predictions(vla, views) - views["goal"])
-    return {"x_mm": float(np.median(err[:, 6]) * 1e3), "y_mm": float(np.median(err[:, 7]) * 1e3),
-            "rz_deg": float(np.degrees(np.median(err[:, 11])))}
+    return {"x_mm": float(np.median(err[:, RIGHT_X]) * 1e3), "y_mm": float(np.median(err[:, RIGHT_Y]) * 1e3),
+            "rz_deg": float(np.degrees(np.median(err[:, RIGHT_RZ])))}
 
 
 def run_perception(cfg: PerceptionConfig, model, tasks, out_path, held_out: int = 200, progress: bool = False) -> dict:

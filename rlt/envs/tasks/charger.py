@@ -24,7 +24,7 @@ import numpy as np
 from rlt.envs import scene
 from rlt.envs.base import BimanualEnv, Graspable
 from rlt.envs.fixtures import recessed_hole_geoms
-from rlt.envs.geometry import euler_to_quat, quat_conj, quat_mul, quat_rotate
+from rlt.envs.geometry import euler_to_quat, quat_conj, quat_mul, quat_rotate, yaw_of
 from rlt.envs.teleop import ArmCommand, Teleoperator
 
 # Plug (half sizes, plug frame): a body with two flat blades pointing down (-z), US-style:
@@ -69,12 +69,6 @@ PLUG_IN_HAND = np.array([0.0, 0.0, -0.05 - PLUG_BZ + 0.005])
 STAND_TOP = 0.03
 STAND_CENTER = np.array([0.04, -0.08])
 STAND_GAP, STAND_BLOCK = 0.010, 0.006  # half gap between the blocks, block half width (x)
-
-
-def _yaw_of(q) -> float:
-    """Yaw of a (nearly upright) body: heading of its x axis in the table plane."""
-    x = quat_rotate(q, [1.0, 0.0, 0.0])
-    return float(np.arctan2(x[1], x[0]))
 
 
 def _wrap_half_turn(a: float) -> float:
@@ -249,7 +243,7 @@ class ChargerEnv(BimanualEnv):
     def task_state(self) -> dict[str, float]:
         t = self.prong_tips()
         mid = t.mean(axis=0)
-        yaw = _wrap_half_turn(_yaw_of(self.body_quat("plug")) - self.socket_yaw)
+        yaw = _wrap_half_turn(yaw_of(self.body_quat("plug")) - self.socket_yaw)
         return {"tip_x": float(mid[0]), "tip_y": float(mid[1]), "tip_depth": float(-t[:, 2].max()),
                 "yaw_error": yaw, "in_slots": float(self.tips_in_slots())}
 
@@ -315,7 +309,7 @@ class ChargerTeleop(Teleoperator):
         tips = env.prong_tips()
         mid = tips.mean(axis=0)
         shallow = tips[:, 2].max()  # the prong that is least deep
-        plug_yaw = _yaw_of(env.body_quat("plug"))
+        plug_yaw = yaw_of(env.body_quat("plug"))
         yaw_rel = _wrap_half_turn(plug_yaw - env.socket_yaw)
         base_yaw = plug_yaw - yaw_rel  # the socket yaw on the plug's side of the half-turn symmetry
         inserted = shallow < -0.0015 and env.tips_in_slots()
@@ -410,6 +404,6 @@ class ChargerTeleop(Teleoperator):
 
     def _grasp_command(self, env: ChargerEnv) -> ArmCommand:
         """Approach the plug from above with open fingers, close when the grasp site is reached."""
-        hand_q = euler_to_quat(0, 0, _yaw_of(env.body_quat("plug")))
+        hand_q = euler_to_quat(0, 0, yaw_of(env.body_quat("plug")))
         hand_target = env.site_pos("plug_grasp") + np.array([0, 0, 0.05])
         return self.grasp_command(env, "right", "plug", hand_target, hand_q, (0, 0, 1), close_within=0.006)

@@ -25,7 +25,7 @@ import numpy as np
 from rlt.envs import scene
 from rlt.envs.base import BimanualEnv, Graspable
 from rlt.envs.fixtures import recessed_hole_geoms
-from rlt.envs.geometry import euler_to_quat, quat_rotate
+from rlt.envs.geometry import euler_to_quat, quat_rotate, yaw_of
 from rlt.envs.teleop import ArmCommand, Teleoperator
 
 # Connector section (half sizes) and port clearance.
@@ -167,8 +167,7 @@ class EthernetEnv(BimanualEnv):
 
     def yaw_error(self) -> float:
         """The plug's yaw relative to the port's, wrapped to [-pi, pi) (rad)."""
-        x = quat_rotate(self.body_quat("plug"), [1.0, 0.0, 0.0])
-        return float((np.arctan2(x[1], x[0]) - self.port_yaw + np.pi) % (2 * np.pi) - np.pi)
+        return float((yaw_of(self.body_quat("plug")) - self.port_yaw + np.pi) % (2 * np.pi) - np.pi)
 
     def damage_check(self) -> str | None:
         if self.part_force_peak > CRACK_N:
