@@ -1,0 +1,163 @@
+"""One DAgger round for the base VLA: relabel its own rollouts with the operator, fine-tune, evaluate.
+
+    python benchmarks/vla_relabel.py --src DIR --out DIR [--variant relabel|control]
+        [--episodes 100,0] [--operator-share 0.3] [--approach-execute-steps 5] [--steps 1500]
+        [--lr 3e-4] [--eval 50,20] [--seed-set report] [--workers 1]
+
+The measurement behind issue 18's "corrective data" lever (docs/findings.md). `--src` is a
+`benchmarks/vla_single_task.py` output directory (its demos/, corpus/, vla.pt and train.json).
+1. `rlt.data.relabel.relabel_rollouts`: the source VLA drives `--episodes` (full,critical) episodes
+   at the base's cadence, the operator drives a chunk with probability `--operator-share`, and every
+   frame gets the operator's label; written once to `--out`/relabel/<task> (reused when present).
+2. The goal head's error (right hand, x / y, proprio at its mean, as `rlt.vla.perception`
+   measures it) on the learner's own pre-handoff frames, beside operator approach views.
+3. The source VLA is fine-tuned for `--steps` on demos + corpus (+ the relabelled episodes for
+   `--variant relabel`; `control` is the same fine-tune without them, so extra training alone is
+   measured apart), normalization kept; then evaluated as eval_base (critical, full) on
+   `--seed-set` seeds, re-planning every `--approach-execute-steps` before the handoff, C = 10 after.
+Each evaluation appends a line to `--out`/results.jsonl.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import time
+from pathlib import Path
+
+import click
+import numpy as np
+import torch
+
+from rlt.data.demos import decode_images, image_frames, load_dataset, stack_vectors
+from rlt.data.relabel import RelabelConfig, relabel_rollouts
+from rlt.envs.base import CAMERAS
+from rlt.eval.vla_eval import evaluate_vla
+from rlt.vla.checkpoint import load_vla, save_vla
+from rlt.vla.dataset import ChunkDataset
+from rlt.vla.demos import load_training_episodes
+from rlt.vla.perception import RIGHT_X, RIGHT_Y, goal_predictions, render_views
+from rlt.vla.train import TrainConfig, pretrain
+
+CLIP = 0.05  # m: the goal head's labels are clipped here (rlt.vla.perception); compare inside it
+
+
+def pair(value: str, name: str) -> tuple[int, int]:
+    try:
+        a, b = (int(v) for v in value.split(","))
+    except ValueError:
+        raise click.BadParameter(f"{value!r} is not A,B", param_hint=name) from None
+    if a < 0 or b < 0:
+        raise click.BadParameter(f"{value!r}: counts must be >= 0", param_hint=name)
+    return a, b
+
+
+def goal_error(vla, views: dict) -> dict:
+    """Median |error| (mm) of the right hand's goal x / y on `views` whose label is inside the clip."""
+    g = views["goal"]
+    inside = np.all(np.abs(g[:, 6:9]) < CLIP, axis=1)
+    if not inside.any():
+        return {"views": 0}
+    err = np.abs(goal_predictions(vla, views) - g)[inside]
+    return {"views": int(inside.sum()), "x_mm": round(float(np.median(err[:, RIGHT_X])) * 1e3, 2),
+            "y_mm": round(float(np.median(err[:, RIGHT_Y])) * 1e3, 2)}
+
+
+def learner_views(root: Path, instruction: str) -> dict:
+    """The image frames of the full-task relabelled episodes at `root` before the handoff, as
+    perception views (images and the operator's goal offsets)."""
+    ds = load_dataset(root)
+    images, goals = [], []
+    for _, meta in ds.episodes.iterrows():
+        if meta["setting"] != "full":
+            continue
+        df = ds.load_episode(int(meta["episode"]))
+        frames = image_frames(df)
+        pre = (df["phase"].to_numpy()[frames] == "pre_critical")
+        images.append(np.stack([decode_images(df, cam) for cam in CAMERAS], axis=1)[pre])
+        goals.append(stack_vectors(df, "goal")[frames][pre])
+    return {"images": np.concatenate(images), "goal": np.concatenate(goals), "instruction": instruction}
+
+
+@click.command()
+@click.option("--src", required=True, type=click.Path(exists=True, file_okay=False),
+              help="A vla_single_task.py output directory (demos/, corpus/, vla.pt, train.json).")
+@click.option("--out", required=True, type=click.Path(file_okay=False))
+@click.option("--variant", default="relabel", show_default=True, type=click.Choice(["relabel", "control"]))
+@click.option("--episodes", default="100,0", show_default=True, help="Relabelled rollouts: full,critical.")
+@click.option("--operator-share", default=0.3, show_default=True, type=click.FloatRange(0.0, 1.0))
+@click.option("--approach-execute-steps", default=5, show_default=True, type=click.IntRange(1, 50))
+@click.option("--steps", default=1500, show_default=True, type=click.IntRange(min=1))
+@click.option("--lr", default=3e-4, show_default=True)
+@click.option("--eval", "eval_counts", default="50,20", show_default=True, help="Evaluation episodes: critical,full.")
+@click.option("--seed-set", default="report", show_default=True, type=click.Choice(["report", "tuning"]))
+@click.option("--threads", default=1, show_default=True)
+@click.option("--workers", default=1, show_default=True, help="Processes for the rollouts and evaluation.")
+def main(src, out, variant, episodes, operator_share, approach_execute_steps, steps, lr, eval_counts, seed_set,
+         threads, workers):
+    src, out = Path(src), Path(out)
+    full, critical = pair(episodes, "--episodes")
+    n_crit, n_full = pair(eval_counts, "--eval")
+    trained = json.loads((src / "train.json").read_text())
+    (task,) = trained["tasks"]
+    args = trained["args"]
+    relabel = RelabelConfig(episodes_full=full, episodes_critical=critical, operator_share=operator_share,
+                            approach_execute_steps=approach_execute_steps, image_stride=args["corpus_stride"],
+                            workers=workers)
+    train = TrainConfig(steps=steps, lr=lr, flow_samples=args["flow_samples"], rotation_weight=args["rotation_weight"],
+                        goal_weight=args["goal_weight"], progress=False)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(threads)
+    timings = {}
+    relabel_dir = out / "relabel" / task
+    vla = load_vla(src / "vla.pt", device="cpu")
+    relabelled = []
+    if variant == "relabel":
+        t0 = time.perf_counter()
+        if not relabel_dir.exists():
+            rep = relabel_rollouts(src / "vla.pt", task, relabel, relabel_dir)
+            (out / "relabel.json").write_text(json.dumps(rep, indent=1))
+            print(json.dumps(rep["settings"]), flush=True)
+        timings["relabel_s"] = round(time.perf_counter() - t0, 1)
+        relabelled = load_training_episodes(relabel_dir)
+        diag_path = out / "goal_error.json"
+        if not diag_path.exists() and full:
+            # the source VLA's goal head on its own frames vs on operator approach views (same run)
+            op = render_views(task, "full", 200, vla.config.image_size, seed=1, rollout_steps=100, rollout_share=1.0)
+            diag = {"learner_frames": goal_error(vla, learner_views(relabel_dir, op["instruction"])),
+                    "operator_views": goal_error(vla, op)}
+            diag_path.write_text(json.dumps(diag, indent=1))
+            print("goal head (source VLA):", json.dumps(diag), flush=True)
+    run_dir = out / variant
+    if not (run_dir / "vla.pt").exists():
+        t1 = time.perf_counter()
+        data = [ep for sub in ("demos", "corpus") for ep in load_training_episodes(src / sub / task)] + relabelled
+        history = pretrain(vla, ChunkDataset(data, chunk_size=vla.config.chunk_size), train, fit_normalization=False)
+        run_dir.mkdir(exist_ok=True)
+        save_vla(vla, run_dir / "vla.pt", meta={"stage": "vla_relabel", "variant": variant, "src": str(src)})
+        (run_dir / "train.json").write_text(json.dumps(
+            {"episodes": len(data), "relabelled": len(relabelled),
+             "steps": steps, "lr": lr, "loss_final": history["loss"][-1],
+             "train_s": round(time.perf_counter() - t1, 1)}, indent=1))
+    for setting, n in (("critical", n_crit), ("full", n_full)):
+        if n == 0:
+            continue
+        t2 = time.perf_counter()
+        rows = evaluate_vla(str(run_dir / "vla.pt"), task, setting, n, workers=workers, seed_set=seed_set,
+                            approach_execute_steps=approach_execute_steps)
+        ends = collections.Counter(r["outcome"] for r in rows)
+        result = {"task": task, "src": str(src), "variant": variant, "episodes_relabelled": [full, critical],
+                  "operator_share": operator_share, "steps": steps, "lr": lr, "setting": setting,
+                  "seed_set": seed_set, "approach_execute_steps": approach_execute_steps,
+                  "success": ends["success"], "episodes": n, "ends": dict(ends.most_common()),
+                  "handed_over": sum(r["handed_over"] for r in rows),
+                  "furthest_phase": dict(collections.Counter(r["furthest_phase"] for r in rows).most_common()),
+                  "cpu": torch.backends.cpu.get_cpu_capability(), **timings,
+                  "eval_s": round(time.perf_counter() - t2, 1)}
+        with open(out / "results.jsonl", "a") as f:
+            f.write(json.dumps(result) + "\n")
+        print(json.dumps(result), flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,89 @@
+"""Relabelled learner rollouts (rlt.data.relabel): the operator labels every state the learner
+visits, the learner keeps the base's cadence, and the episodes land in the corpus layout."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rlt.data.collect import run_teleop_episode
+from rlt.data.relabel import RelabelConfig, relabel_rollouts, run_relabelled_episode
+from rlt.envs.registry import make_env
+from rlt.vla.checkpoint import save_vla
+from rlt.vla.demos import load_training_episodes
+from rlt.vla.model import VLA, VLAConfig
+from rlt.vla.policy import VLAPolicy
+
+TINY = dict(image_size=16, chunk_size=8, expert_steps_per_token=4, d_model=32, n_layers=1, n_heads=2,
+            expert_d_model=32, expert_layers=1, expert_heads=2, stem_channels=8)
+
+
+class CountingPolicy(VLAPolicy):
+    """A VLAPolicy that records at which steps it planned a chunk."""
+
+    def __init__(self, *a, **k):
+        super().__init__(*a, **k)
+        self.plans, self.calls = [], 0
+
+    def act(self, obs, instruction=None):
+        if self.chunk is None or self.index >= self.execute_steps:
+            assert "base" in obs  # it is given the cameras whenever it plans
+            self.plans.append(self.calls)
+        self.calls += 1
+        return super().act(obs, instruction)
+
+
+def test_with_the_operator_driving_every_chunk_it_is_the_operator_corpus():
+    env = make_env("ethernet", "critical", image_size=16, render=False)
+    cfg = RelabelConfig(operator_share=1.0, image_stride=3, execute_steps=4, approach_execute_steps=2)
+    policy = VLAPolicy(VLA(VLAConfig(**TINY)), execute_steps=4)
+    r, extra = run_relabelled_episode(env, policy, cfg, 11, 12)
+    ref = run_teleop_episode(env, cfg.teleop, 11, 12, record=True, image_stride=3, label="intended")
+    env.close()
+    assert extra["operator_steps"] == r.steps == ref.steps and policy.num_replans == 0
+    np.testing.assert_array_equal(r.frames.action, ref.frames.action)
+    np.testing.assert_array_equal(r.frames.proprio, ref.frames.proprio)
+    np.testing.assert_array_equal(r.frames.goal, ref.frames.goal)
+    np.testing.assert_array_equal(r.frames.images["base"], ref.frames.images["base"])
+
+
+def test_the_learner_drives_at_the_base_cadence_and_the_operator_labels(tmp_path):
+    torch = pytest.importorskip("torch")
+    torch.manual_seed(0)
+    vla = VLA(VLAConfig(**TINY))
+    env = make_env("ethernet", "critical", image_size=16, render=False)
+    policy = CountingPolicy(vla, execute_steps=4)
+    cfg = RelabelConfig(operator_share=0.0, execute_steps=4, approach_execute_steps=2, image_stride=2)
+    with torch.no_grad():
+        r, extra = run_relabelled_episode(env, policy, cfg, 5, 6)
+    env.close()
+    assert extra["operator_steps"] == 0 and extra["handed_over"]  # the critical reset is latched at once
+    # the critical-phase detector is latched from the first step: a chunk every 4 steps
+    assert policy.plans == list(range(0, r.steps, 4))
+    assert r.frames.action.shape == (r.steps, 14) and r.frames.goal.shape == (r.steps, 12)
+    assert len(r.frames.image_frames) == len(range(0, r.steps, 2))
+    # the labels are the operator's, not what the (untrained) learner did: they move the hands
+    # towards the goal, so they are not the learner's near-random actions
+    assert np.isfinite(r.frames.action).all() and np.abs(r.frames.action[:, :6]).max() > 0.0
+
+    save_vla(vla, tmp_path / "vla.pt")
+    rep = relabel_rollouts(tmp_path / "vla.pt", "ethernet",
+                           RelabelConfig(episodes_critical=1, episodes_full=1, operator_share=0.5,
+                                         execute_steps=4, approach_execute_steps=2), tmp_path / "relabel" / "ethernet")
+    assert rep["settings"]["critical"]["episodes"] == 1 and rep["settings"]["full"]["episodes"] == 1
+    eps = load_training_episodes(tmp_path / "relabel" / "ethernet")
+    assert sorted(e["setting"] for e in eps) == ["critical", "full"]
+    assert sum(len(e["actions"]) for e in eps) == sum(s["frames"] for s in rep["settings"].values())
+
+
+def test_bad_relabel_config_is_refused_before_any_rollout(tmp_path):
+    for bad in ({"operator_share": 1.5}, {"label": "teacher"}, {"approach_execute_steps": 0},
+                {"episodes_full": -1}, {"image_stride": 0}):
+        with pytest.raises(ValueError):
+            RelabelConfig(**bad)
+    with pytest.raises(FileNotFoundError, match="no VLA checkpoint"):
+        relabel_rollouts(tmp_path / "missing.pt", "ethernet", RelabelConfig(), tmp_path / "r")
+    save_vla(VLA(VLAConfig(**TINY)), tmp_path / "vla.pt")
+    with pytest.raises(ValueError, match="chunks of 8"):
+        relabel_rollouts(tmp_path / "vla.pt", "ethernet", RelabelConfig(), tmp_path / "r")  # C = 10 > 8
+    assert not (tmp_path / "r").exists()
