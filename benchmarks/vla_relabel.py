@@ -1,19 +1,23 @@
-"""One DAgger round for the base VLA: relabel its own rollouts with the operator, fine-tune, evaluate.
+"""One DAgger round for the base VLA: corrective data from its own rollouts, fine-tune, evaluate.
 
-    python benchmarks/vla_relabel.py --src DIR --out DIR [--variant relabel|control]
-        [--episodes 100,0] [--operator-share 0.3] [--approach-execute-steps 5] [--steps 1500]
-        [--lr 3e-4] [--eval 50,20] [--seed-set report] [--workers 1]
+    python benchmarks/vla_relabel.py --src DIR --out DIR [--variant corrective|control]
+        [--mode takeover|relabel] [--episodes 100,0] [--takeovers 3] [--operator-share 0.3]
+        [--approach-execute-steps 5] [--steps 1500] [--lr 3e-4] [--eval 50,20] [--seed-set report]
+        [--workers 1]
 
 The measurement behind issue 18's "corrective data" lever (docs/findings.md). `--src` is a
 `benchmarks/vla_single_task.py` output directory (its demos/, corpus/, vla.pt and train.json).
-1. `rlt.data.relabel.relabel_rollouts`: the source VLA drives `--episodes` (full,critical) episodes
-   at the base's cadence, the operator drives a chunk with probability `--operator-share`, and every
-   frame gets the operator's label; written once to `--out`/relabel/<task> (reused when present).
-2. The goal head's error (right hand, x / y, proprio at its mean, as `rlt.vla.perception`
-   measures it) on the learner's own pre-handoff frames, beside operator approach views.
-3. The source VLA is fine-tuned for `--steps` on demos + corpus (+ the relabelled episodes for
-   `--variant relabel`; `control` is the same fine-tune without them, so extra training alone is
-   measured apart), normalization kept; then evaluated as eval_base (critical, full) on
+1. `rlt.data.relabel.relabel_rollouts` on `--episodes` (full,critical) seeds, the source VLA driving
+   at the base's cadence: `--mode takeover`, the operator takes over `--takeovers` times per seed
+   shortly before the learner's episode ends and its continuation is recorded; `--mode relabel`,
+   every learner frame gets the operator's one-step label (the operator drives a chunk with
+   probability `--operator-share`). Written once to `--out`/data/<task> (reused when present).
+2. With `--mode relabel`, the goal head's error (right hand, x / y, proprio at its mean, as
+   `rlt.vla.perception` measures it) on the learner's own pre-handoff frames, beside operator
+   approach views.
+3. The source VLA is fine-tuned for `--steps` on demos + corpus (+ the corrective episodes for
+   `--variant corrective`; `control` is the same fine-tune without them, so extra training alone
+   is measured apart), normalization kept; then evaluated as eval_base (critical, full) on
    `--seed-set` seeds, re-planning every `--approach-execute-steps` before the handoff, C = 10 after.
 Each evaluation appends a line to `--out`/results.jsonl.
 """
@@ -83,9 +87,12 @@ def learner_views(root: Path, instruction: str) -> dict:
 @click.option("--src", required=True, type=click.Path(exists=True, file_okay=False),
               help="A vla_single_task.py output directory (demos/, corpus/, vla.pt, train.json).")
 @click.option("--out", required=True, type=click.Path(file_okay=False))
-@click.option("--variant", default="relabel", show_default=True, type=click.Choice(["relabel", "control"]))
-@click.option("--episodes", default="100,0", show_default=True, help="Relabelled rollouts: full,critical.")
-@click.option("--operator-share", default=0.3, show_default=True, type=click.FloatRange(0.0, 1.0))
+@click.option("--variant", default="corrective", show_default=True, type=click.Choice(["corrective", "control"]))
+@click.option("--mode", default="takeover", show_default=True, type=click.Choice(["takeover", "relabel"]))
+@click.option("--episodes", default="100,0", show_default=True, help="Learner rollouts (seeds): full,critical.")
+@click.option("--takeovers", default=3, show_default=True, type=click.IntRange(min=1), help="Takeovers per seed.")
+@click.option("--operator-share", default=0.0, show_default=True, type=click.FloatRange(0.0, 1.0),
+              help="--mode relabel: the chance that the operator drives a chunk.")
 @click.option("--approach-execute-steps", default=5, show_default=True, type=click.IntRange(1, 50))
 @click.option("--steps", default=1500, show_default=True, type=click.IntRange(min=1))
 @click.option("--lr", default=3e-4, show_default=True)
@@ -93,7 +100,7 @@ def learner_views(root: Path, instruction: str) -> dict:
 @click.option("--seed-set", default="report", show_default=True, type=click.Choice(["report", "tuning"]))
 @click.option("--threads", default=1, show_default=True)
 @click.option("--workers", default=1, show_default=True, help="Processes for the rollouts and evaluation.")
-def main(src, out, variant, episodes, operator_share, approach_execute_steps, steps, lr, eval_counts, seed_set,
+def main(src, out, variant, mode, episodes, takeovers, operator_share, approach_execute_steps, steps, lr, eval_counts, seed_set,
          threads, workers):
     src, out = Path(src), Path(out)
     full, critical = pair(episodes, "--episodes")
@@ -101,7 +108,8 @@ def main(src, out, variant, episodes, operator_share, approach_execute_steps, st
     trained = json.loads((src / "train.json").read_text())
     (task,) = trained["tasks"]
     args = trained["args"]
-    relabel = RelabelConfig(episodes_full=full, episodes_critical=critical, operator_share=operator_share,
+    relabel = RelabelConfig(mode=mode, episodes_full=full, episodes_critical=critical, takeovers=takeovers,
+                            operator_share=operator_share, chunk_size=load_vla(src / "vla.pt").config.chunk_size,
                             approach_execute_steps=approach_execute_steps, image_stride=args["corpus_stride"],
                             workers=workers)
     train = TrainConfig(steps=steps, lr=lr, flow_samples=args["flow_samples"], rotation_weight=args["rotation_weight"],
@@ -109,19 +117,20 @@ def main(src, out, variant, episodes, operator_share, approach_execute_steps, st
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(threads)
     timings = {}
-    relabel_dir = out / "relabel" / task
+    relabel_dir = out / "data" / task
     vla = load_vla(src / "vla.pt", device="cpu")
     relabelled = []
-    if variant == "relabel":
+    if variant == "corrective":
         t0 = time.perf_counter()
         if not relabel_dir.exists():
-            rep = relabel_rollouts(src / "vla.pt", task, relabel, relabel_dir)
+            rep = relabel_rollouts(src / "vla.pt", task, relabel, relabel_dir,
+                                   progress=lambda r: print(f"  seed {r.env_seed}: {r.steps} frames", flush=True))
             (out / "relabel.json").write_text(json.dumps(rep, indent=1))
             print(json.dumps(rep["settings"]), flush=True)
         timings["relabel_s"] = round(time.perf_counter() - t0, 1)
         relabelled = load_training_episodes(relabel_dir)
         diag_path = out / "goal_error.json"
-        if not diag_path.exists() and full:
+        if not diag_path.exists() and full and mode == "relabel":
             # the source VLA's goal head on its own frames vs on operator approach views (same run)
             op = render_views(task, "full", 200, vla.config.image_size, seed=1, rollout_steps=100, rollout_share=1.0)
             diag = {"learner_frames": goal_error(vla, learner_views(relabel_dir, op["instruction"])),
@@ -146,8 +155,8 @@ def main(src, out, variant, episodes, operator_share, approach_execute_steps, st
         rows = evaluate_vla(str(run_dir / "vla.pt"), task, setting, n, workers=workers, seed_set=seed_set,
                             approach_execute_steps=approach_execute_steps)
         ends = collections.Counter(r["outcome"] for r in rows)
-        result = {"task": task, "src": str(src), "variant": variant, "episodes_relabelled": [full, critical],
-                  "operator_share": operator_share, "steps": steps, "lr": lr, "setting": setting,
+        result = {"task": task, "src": str(src), "variant": variant, "mode": mode, "seeds": [full, critical],
+                  "takeovers": takeovers, "operator_share": operator_share, "steps": steps, "lr": lr, "setting": setting,
                   "seed_set": seed_set, "approach_execute_steps": approach_execute_steps,
                   "success": ends["success"], "episodes": n, "ends": dict(ends.most_common()),
                   "handed_over": sum(r["handed_over"] for r in rows),

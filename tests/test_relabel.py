@@ -1,5 +1,6 @@
-"""Relabelled learner rollouts (rlt.data.relabel): the operator labels every state the learner
-visits, the learner keeps the base's cadence, and the episodes land in the corpus layout."""
+"""Corrective data from learner rollouts (rlt.data.relabel): the operator takes over from states the
+learner led it to (replayed exactly) or labels every state the learner visits; the learner keeps the
+base's cadence; the episodes land in the corpus layout."""
 
 from __future__ import annotations
 
@@ -7,7 +8,9 @@ import numpy as np
 import pytest
 
 from rlt.data.collect import run_teleop_episode
-from rlt.data.relabel import RelabelConfig, relabel_rollouts, run_relabelled_episode
+from rlt.data.relabel import (RelabelConfig, learner_end, relabel_rollouts, run_relabelled_episode, run_takeover,
+                               takeover_points)
+from rlt.eval.vla_eval import PhaseCadence, RenderOnReplan
 from rlt.envs.registry import make_env
 from rlt.vla.checkpoint import save_vla
 from rlt.vla.demos import load_training_episodes
@@ -35,7 +38,7 @@ class CountingPolicy(VLAPolicy):
 
 def test_with_the_operator_driving_every_chunk_it_is_the_operator_corpus():
     env = make_env("ethernet", "critical", image_size=16, render=False)
-    cfg = RelabelConfig(operator_share=1.0, image_stride=3, execute_steps=4, approach_execute_steps=2)
+    cfg = RelabelConfig(mode="relabel", operator_share=1.0, image_stride=3, execute_steps=4, approach_execute_steps=2)
     policy = VLAPolicy(VLA(VLAConfig(**TINY)), execute_steps=4)
     r, extra = run_relabelled_episode(env, policy, cfg, 11, 12)
     ref = run_teleop_episode(env, cfg.teleop, 11, 12, record=True, image_stride=3, label="intended")
@@ -53,7 +56,7 @@ def test_the_learner_drives_at_the_base_cadence_and_the_operator_labels(tmp_path
     vla = VLA(VLAConfig(**TINY))
     env = make_env("ethernet", "critical", image_size=16, render=False)
     policy = CountingPolicy(vla, execute_steps=4)
-    cfg = RelabelConfig(operator_share=0.0, execute_steps=4, approach_execute_steps=2, image_stride=2)
+    cfg = RelabelConfig(mode="relabel", operator_share=0.0, execute_steps=4, approach_execute_steps=2, image_stride=2)
     with torch.no_grad():
         r, extra = run_relabelled_episode(env, policy, cfg, 5, 6)
     env.close()
@@ -66,19 +69,50 @@ def test_the_learner_drives_at_the_base_cadence_and_the_operator_labels(tmp_path
     # towards the goal, so they are not the learner's near-random actions
     assert np.isfinite(r.frames.action).all() and np.abs(r.frames.action[:, :6]).max() > 0.0
 
+
+
+def test_a_takeover_replays_the_learner_and_records_the_operator_from_there(tmp_path):
+    torch = pytest.importorskip("torch")
+    torch.manual_seed(0)
+    vla = VLA(VLAConfig(**TINY))
+    env = make_env("ethernet", "critical", image_size=16, render=False)
+    policy = VLAPolicy(vla, execute_steps=4)
+    actor = PhaseCadence(RenderOnReplan(policy, env), policy, env, 2)
+    cfg = RelabelConfig(execute_steps=4, approach_execute_steps=2, image_stride=3, record_steps=12, chunk_size=8,
+                        takeovers=2, takeover_window=20)
+    with torch.no_grad():
+        end, outcome = learner_end(env, actor, 5, 6 + 2)
+        assert (end, outcome) == learner_end(env, actor, 5, 6 + 2)  # reproducible
+        at = takeover_points(cfg, end, 6)
+        assert len(at) == 2 and all(max(0, end - 20) <= a < end for a in at)
+        # the learner's own state at the takeover step, by hand
+        obs, _ = env.reset(seed=5)
+        actor.reset(6 + 2)
+        for _ in range(at[0]):
+            obs = env.step(actor.act(obs))[0]
+        r = run_takeover(env, actor, cfg, 5, 6, at[0])
+    env.close()
+    np.testing.assert_array_equal(r.frames.proprio[0], obs["proprio"])
+    assert r.steps <= cfg.record_steps + cfg.chunk_size - 1
+    assert list(r.frames.image_frames) == [k for k in range(0, min(r.steps, 12), 3)]
+
     save_vla(vla, tmp_path / "vla.pt")
-    rep = relabel_rollouts(tmp_path / "vla.pt", "ethernet",
-                           RelabelConfig(episodes_critical=1, episodes_full=1, operator_share=0.5,
-                                         execute_steps=4, approach_execute_steps=2), tmp_path / "relabel" / "ethernet")
-    assert rep["settings"]["critical"]["episodes"] == 1 and rep["settings"]["full"]["episodes"] == 1
-    eps = load_training_episodes(tmp_path / "relabel" / "ethernet")
-    assert sorted(e["setting"] for e in eps) == ["critical", "full"]
-    assert sum(len(e["actions"]) for e in eps) == sum(s["frames"] for s in rep["settings"].values())
+    for mode, full in (("takeover", 1), ("relabel", 0)):  # (an untrained learner's full episode is long)
+        out = tmp_path / mode / "ethernet"
+        rep = relabel_rollouts(tmp_path / "vla.pt", "ethernet",
+                               RelabelConfig(mode=mode, episodes_critical=1, episodes_full=full, operator_share=0.5,
+                                             takeovers=2, record_steps=10, chunk_size=8, execute_steps=4,
+                                             approach_execute_steps=2), out)
+        per_seed = 2 if mode == "takeover" else 1
+        assert [rep["settings"][s]["episodes"] for s in ("critical", "full")] == [per_seed, per_seed * full]
+        eps = load_training_episodes(out)
+        assert sorted(e["setting"] for e in eps) == ["critical"] * per_seed + ["full"] * per_seed * full
+        assert sum(len(e["actions"]) for e in eps) == sum(s["frames"] for s in rep["settings"].values())
 
 
 def test_bad_relabel_config_is_refused_before_any_rollout(tmp_path):
     for bad in ({"operator_share": 1.5}, {"label": "teacher"}, {"approach_execute_steps": 0},
-                {"episodes_full": -1}, {"image_stride": 0}):
+                {"episodes_full": -1}, {"image_stride": 0}, {"mode": "dart"}, {"takeovers": 0}):
         with pytest.raises(ValueError):
             RelabelConfig(**bad)
     with pytest.raises(FileNotFoundError, match="no VLA checkpoint"):
