@@ -2,7 +2,7 @@
 privileged state, no cameras.
 
     python benchmarks/bc_ceiling.py --task ethernet [--demos 200] [--label executed] [--dart 0]
-        [--dagger-rounds 0] [--steps 6000]
+        [--dagger-rounds 0] [--dagger-mode relabel|takeover] [--steps 6000]
         [--execute 1,5,10] [--episodes 20] [--seed-set tuning] [--noise tip_x=0.0005 ...]
 
 It records `--demos` successful critical-phase teleop episodes (unrendered, demo seeds from
@@ -147,6 +147,46 @@ def dagger_round(env, policy, episodes: int, execute: int, label: str, seed0: in
     return frames(rollouts)
 
 
+def takeover_round(env, policy, episodes: int, execute: int, label: str, seed0: int, takeovers: int = 3,
+                   window: int = 60, record_steps: int = 100):
+    """HG-DAgger takeovers (rlt.data.relabel's "takeover" mode for this clone): per rollout seed the
+    policy drives to its end (or the handoff, from the home reset), then `takeovers` times it is
+    replayed to a step drawn in the `window` before that and the operator drives from there; the
+    frames are the operator's first `record_steps` after the takeover, each with the operator's own
+    next H actions as its chunk (coherent plans from states the clone led it to)."""
+    x, y, m = [], [], []
+    rng = np.random.default_rng(seed0)
+    for i in range(episodes):
+        seed = seed0 + i
+        obs, info = env.reset(seed=seed)
+        run, before, end = ChunkExecutor(policy, execute), not env.critical_latched, 0
+        while True:
+            obs, _, terminated, truncated, info = env.step(run(env, obs))
+            end += 1
+            if terminated or truncated or (before and env.critical_latched):
+                break
+        for at in sorted(max(0, end - int(rng.integers(1, window + 1))) for _ in range(takeovers)):
+            obs, info = env.reset(seed=seed)
+            run, tel = ChunkExecutor(policy, execute), make_teleop(env, seed=seed)
+            for _ in range(at):
+                tel.act(obs)
+                obs = env.step(run(env, obs))[0]
+            fs, acts = [], []
+            while len(acts) < record_steps + H - 1:
+                a = tel.act(obs)
+                fs.append(features(env, obs))
+                acts.append(tel.intended if label == "intended" else a)
+                obs, _, terminated, truncated, info = env.step(a)
+                if terminated or truncated:
+                    break
+            yy, mm = chunks_of(np.array(acts))
+            k = min(record_steps, len(fs))
+            x += fs[:k]
+            y += yy[:k]
+            m += mm[:k]
+    return np.array(x), np.array(y), np.array(m)
+
+
 def train(x, y, m, steps: int, seed: int = 0):
     torch.manual_seed(seed)
     x, y, m = map(torch.from_numpy, (x, y, m))
@@ -206,6 +246,9 @@ def evaluate(env, policy, seeds: list[int], execute: int, noise: dict[str, float
 @click.option("--dagger-rounds", default=0, show_default=True,
               help="DAgger rounds after the first fit: roll out at the largest --execute, relabel, refit.")
 @click.option("--dagger-episodes", default=50, show_default=True, help="Rollouts per DAgger round.")
+@click.option("--dagger-mode", default="relabel", show_default=True, type=click.Choice(["relabel", "takeover"]),
+              help="relabel: the operator labels every state the clone visits; takeover: it takes over 3 times per "
+                   "rollout shortly before the clone's end and its continuation is recorded (HG-DAgger).")
 @click.option("--steps", default=6000, show_default=True, help="MSE training steps (batch 256).")
 @click.option("--execute", default="1,5,10", show_default=True, help="Open-loop chunk prefixes to evaluate.")
 @click.option("--episodes", default=20, show_default=True, help="Evaluation episodes per prefix.")
@@ -214,7 +257,7 @@ def evaluate(env, policy, seeds: list[int], execute: int, noise: dict[str, float
               help="Evaluation-time Gaussian noise on a task_state feature (repeatable).")
 @click.option("--noise-per", default="replan", show_default=True, type=click.Choice(["replan", "episode"]),
               help="Draw the noise afresh at every re-plan, or once per episode (a steady misreading).")
-def main(task, setting, demos, label, dart, dagger_rounds, dagger_episodes, steps, execute, episodes, seed_set, noise_specs,
+def main(task, setting, demos, label, dart, dagger_rounds, dagger_episodes, dagger_mode, steps, execute, episodes, seed_set, noise_specs,
          noise_per):
     torch.set_num_threads(1)
     prefixes = [int(e) for e in execute.split(",")]
@@ -238,10 +281,11 @@ def main(task, setting, demos, label, dart, dagger_rounds, dagger_episodes, step
     t1 = time.time()
     policy, loss = train(x, y, m, steps)
     for r in range(dagger_rounds):  # rollout seeds from 8,000,000: neither demos nor evaluation
-        dx, dy, dm = dagger_round(env, policy, dagger_episodes, max(prefixes), label, 8_000_000 + r * dagger_episodes)
+        gather = takeover_round if dagger_mode == "takeover" else dagger_round
+        dx, dy, dm = gather(env, policy, dagger_episodes, max(prefixes), label, 8_000_000 + r * dagger_episodes)
         x, y, m = np.concatenate([x, dx]), np.concatenate([y, dy]), np.concatenate([m, dm])
         policy, loss = train(x, y, m, steps)
-    print(f"{task} ({setting}): {demos} demos ({len(x)} frames, {t1 - t0:.0f} s), label {label}, DART {dart}, {dagger_rounds} DAgger rounds x {dagger_episodes}, {steps} steps, noise {noise} per {noise_per} "
+    print(f"{task} ({setting}): {demos} demos ({len(x)} frames, {t1 - t0:.0f} s), label {label}, DART {dart}, {dagger_rounds} DAgger ({dagger_mode}) rounds x {dagger_episodes}, {steps} steps, noise {noise} per {noise_per} "
           f"({time.time() - t1:.0f} s, final loss {loss:.3f}), CPU {torch.backends.cpu.get_cpu_capability()}")
     seeds = evaluation_seeds(setting, episodes, seed_set)
     for e in prefixes:

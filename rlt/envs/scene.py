@@ -79,8 +79,14 @@ class TaskXml:
     sensor: str = ""
 
 
+# The wrist camera, in the hand's frame: 4.5 cm off along -y, 2 cm below the palm, looking 33 deg
+# from vertical towards +y. One place, so a benchmark can try another (benchmarks/grasp_visibility.py).
+WRIST_CAMERA = {"pos": "0 -0.045 -0.02", "xyaxes": "1 0 0 0 0.84 0.54", "fovy": 75}
+
+
 def _hand_xml(side: str) -> str:
     x, y, z = HOME_POS[side]
+    cam = WRIST_CAMERA
     # The hand's -z axis points from the palm to the fingertips; the grasp site sits
     # between the fingertips. The wrist camera looks down the gripper, tilted inward.
     return f"""
@@ -90,7 +96,7 @@ def _hand_xml(side: str) -> str:
       <geom name="{side}_palm" type="box" size="0.035 0.012 0.012" class="hand"/>
       <geom name="{side}_wrist_link" type="cylinder" size="0.015 0.03" pos="0 0 0.04" class="hand"/>
       <site name="{side}_grasp" pos="0 0 -0.05" size="0.004" rgba="1 0 0 0.3" group="3"/>
-      <camera name="{side}_wrist" pos="0 -0.045 -0.02" xyaxes="1 0 0 0 0.84 0.54" fovy="75"/>
+      <camera name="{side}_wrist" pos="{cam['pos']}" xyaxes="{cam['xyaxes']}" fovy="{cam['fovy']}"/>
       <body name="{side}_finger_a" pos="0.004 0 -0.03" gravcomp="1">
         <joint name="{side}_finger_a" type="slide" axis="1 0 0" range="0 {FINGER_OPEN}" damping="5" armature="0.01"/>
         <geom type="box" size="0.004 0.01 0.022" class="hand" rgba="0.25 0.25 0.3 1"/>

@@ -1,0 +1,44 @@
+"""benchmarks/grasp_visibility.py: the part's pixels move with its offset in the wrist camera, a
+wrist camera given on the command line is the one rendered, and offset views carry their labels."""
+
+from __future__ import annotations
+
+import numpy as np
+from click.testing import CliRunner
+from conftest import load_benchmark
+
+from rlt.envs import scene
+from rlt.envs.registry import make_env, make_teleop
+
+
+def test_the_part_moves_in_the_wrist_camera_and_views_are_labelled():
+    gv = load_benchmark("grasp_visibility")
+    env = make_env("ethernet", "full", image_size=32, render=False)
+    part = env.graspables[0]
+    obs, _ = env.reset(seed=3)
+    d = gv.approach_until(env, make_teleop(env, seed=3), obs, part.side, part.body, 0.045)
+    assert d is not None and np.hypot(d[0], d[1]) < gv.NEAR and d[2] < 0.045
+    qadr = env.model.jnt_qposadr[env.model.body_jntadr[env.model.body(part.body).id]]
+    q = env.data.qpos[qadr:qadr + 7].copy()
+    here = gv.part_centroid(env, part.body, qadr, q, (0.0, 0.0))
+    moved = gv.part_centroid(env, part.body, qadr, q, (0.01, 0.0))
+    assert here["right_wrist"][1] > 0 and abs(moved["right_wrist"][0][0] - here["right_wrist"][0][0]) > 1.0
+    np.testing.assert_array_equal(env.data.qpos[qadr:qadr + 7], q)  # the part is put back
+    views = gv.offset_views(env, 2, 5_000_000)
+    env.close()
+    assert views["images"].shape == (2, 3, 32, 32, 3) and views["goal"].shape == (2, 12)
+    assert np.abs(views["goal"][:, 6:8]).max() > 0  # the moved part is where the operator now aims
+
+
+def test_a_wrist_camera_from_the_command_line_is_rendered():
+    gv = load_benchmark("grasp_visibility")
+    before = dict(scene.WRIST_CAMERA)
+    try:
+        result = CliRunner().invoke(gv.main, ["--seeds", "3", "--above", "0.045", "--image-size", "32",
+                                              "--wrist-pos", "0 -0.015 -0.015", "--wrist-xyaxes", "1 0 0 0 0.92 0.39"])
+        assert result.exit_code == 0, result.output
+        assert "'pos': '0 -0.015 -0.015'" in result.output and "right_wrist x" in result.output
+        bad = CliRunner().invoke(gv.main, ["--wrist-pos", "0 0"])
+        assert bad.exit_code != 0 and "--wrist-pos" in bad.output
+    finally:
+        scene.WRIST_CAMERA = before
