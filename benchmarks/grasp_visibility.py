@@ -14,8 +14,8 @@ camera (docs/findings.md, issue 18, 2026-12-21). `--wrist-*` try another wrist c
 hands; `rlt.envs.scene.WRIST_CAMERA`, in the hand's frame).
 
 `--learn N` then asks whether a VLA backbone can *learn* to read the offset there: N views, each at
-such a state (stopped 15-50 mm above, drawn per view) with the part moved by up to +-15 mm along x
-and y, labelled with the operator's goal offsets at that state (`Teleoperator.goal_offsets`); the
+such a state (stopped 15-50 mm above, drawn per view) with the part (or, `--learn-move hand`, the
+hand, so the part-stand relation gives nothing away) moved by up to +-15 mm along x and y, labelled with the operator's goal offsets at that state (`Teleoperator.goal_offsets`); the
 backbone and goal head of a fresh default VLA train on them (`rlt.vla.perception.train_perception`,
 proprio at its mean: the cameras alone) for `--learn-steps`, and the goal head's error and
 correlation on 300 views of other seeds are printed, for the right hand's x and y.
@@ -47,11 +47,14 @@ def approach_until(env, tel, obs, side: str, body: str, height: float):
     return None
 
 
-def offset_views(env, n: int, seed0: int, max_offset: float = 0.015) -> dict:
-    """`n` views near the grasp with the part moved sideways at random, and the operator's goal
-    offsets there (rlt.vla.perception's view format)."""
+def offset_views(env, n: int, seed0: int, max_offset: float = 0.015, move: str = "part") -> dict:
+    """`n` views near the grasp with the part (`move` "part") or the grasping hand and its drive
+    target ("hand": the part stays on its stand, so only the hand-part relation says where it is)
+    moved sideways at random, and the operator's goal offsets there (rlt.vla.perception's views)."""
     part = env.graspables[0]
-    qadr = env.model.jnt_qposadr[env.model.body_jntadr[env.model.body(part.body).id]]
+    body = part.body if move == "part" else f"{part.side}_hand"
+    qadr = env.model.jnt_qposadr[env.model.body_jntadr[env.model.body(body).id]]
+    side = scene.HAND_SIDES.index(part.side)
     rng = np.random.default_rng(seed0)
     images, goals = [], []
     seed = seed0
@@ -61,7 +64,10 @@ def offset_views(env, n: int, seed0: int, max_offset: float = 0.015) -> dict:
         tel = make_teleop(env, seed=seed)
         if approach_until(env, tel, obs, part.side, part.body, rng.uniform(0.015, 0.05)) is None:
             continue
-        env.data.qpos[qadr:qadr + 2] += rng.uniform(-max_offset, max_offset, 2)
+        shift = rng.uniform(-max_offset, max_offset, 2)
+        env.data.qpos[qadr:qadr + 2] += shift
+        if move == "hand":
+            env._target_pos[side, :2] += shift  # the drive target moves with the hand: no pull either way
         mujoco.mj_forward(env.model, env.data)
         tel.act()  # the operator's command for the moved part (goal_offsets reads it)
         frame = env.render_cameras()
@@ -70,22 +76,22 @@ def offset_views(env, n: int, seed0: int, max_offset: float = 0.015) -> dict:
     return {"images": np.stack(images), "goal": np.stack(goals).astype(np.float32), "instruction": env.instruction}
 
 
-def learn(env, n: int, steps: int, image_size: int) -> None:
+def learn(env, n: int, steps: int, image_size: int, move: str = "part") -> None:
     import torch
 
     from rlt.vla.model import VLA, VLAConfig
     from rlt.vla.perception import RIGHT_X, RIGHT_Y, PerceptionConfig, goal_predictions, train_perception
 
     torch.set_num_threads(1)
-    train_views = offset_views(env, n, 5_000_000)
-    test_views = offset_views(env, 300, 6_000_000)
+    train_views = offset_views(env, n, 5_000_000, move=move)
+    test_views = offset_views(env, 300, 6_000_000, move=move)
     torch.manual_seed(0)
     vla = VLA(VLAConfig(image_size=image_size))
     train_perception(vla, [train_views], PerceptionConfig(steps=steps, resets_critical=1))
     pred, g = goal_predictions(vla, test_views), test_views["goal"]
     for name, k in (("x", RIGHT_X), ("y", RIGHT_Y)):
         err = np.abs(pred[:, k] - g[:, k])
-        print(f"  learned reading ({n} views, {steps} steps), held-out {len(g)} views: {name} error median "
+        print(f"  learned reading ({n} views, {move} moved, {steps} steps), held-out {len(g)} views: {name} error median "
               f"{np.median(err) * 1e3:.1f} mm (label spread {g[:, k].std() * 1e3:.1f} mm), "
               f"corr {np.corrcoef(pred[:, k], g[:, k])[0, 1]:.2f}", flush=True)
 
@@ -122,7 +128,10 @@ def part_centroid(env, body: str, qadr: int, q: np.ndarray, offset) -> dict[str,
 @click.option("--learn", "learn_views", default=0, show_default=True, type=click.IntRange(min=0),
               help="Then train a goal head on this many offset views and test it (0: skip).")
 @click.option("--learn-steps", default=2000, show_default=True, type=click.IntRange(min=1))
-def main(task, seeds, above, shift, image_size, wrist_pos, wrist_xyaxes, wrist_fovy, learn_views, learn_steps):
+@click.option("--learn-move", default="part", show_default=True, type=click.Choice(["part", "hand"]),
+              help="What the offset views move: the part (off its stand) or the hand (the part stays put).")
+def main(task, seeds, above, shift, image_size, wrist_pos, wrist_xyaxes, wrist_fovy, learn_views, learn_steps,
+         learn_move):
     try:
         seeds = [int(s) for s in seeds.split(",")]
         heights = [float(h) for h in above.split(",")]
@@ -159,7 +168,7 @@ def main(task, seeds, above, shift, image_size, wrist_pos, wrist_xyaxes, wrist_f
             print(f"  {d[2] * 1e3:4.0f} mm above, {np.hypot(d[0], d[1]) * 1e3:4.1f} mm off, seed {seed}: "
                   + "; ".join(cells), flush=True)
     if learn_views:
-        learn(env, learn_views, learn_steps, image_size)
+        learn(env, learn_views, learn_steps, image_size, learn_move)
     env.close()
 
 

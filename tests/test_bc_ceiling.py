@@ -65,3 +65,15 @@ def test_full_task_state_adds_each_parts_pose_relative_to_its_hand(bc):
     crit = make_env("zip_tie", "critical", render=False)
     obs, _ = crit.reset(seed=3)
     assert len(bc.features(crit, obs)) == len(obs["proprio"]) + len(crit.task_state())  # the critical state as before
+
+
+def test_takeovers_record_the_operator_from_the_clones_states(bc):
+    from rlt.envs import make_env
+
+    env = make_env("ethernet", "critical", render=False)
+    still = lambda f: np.zeros((bc.H, 14), np.float32)  # noqa: E731  a clone that opens its jaws: it drops the plug
+    x, y, m = bc.takeover_round(env, still, 1, 10, "intended", 8_000_000, takeovers=2, window=5, record_steps=7)
+    env.close()
+    assert x.shape[0] == y.shape[0] == m.shape[0] == 2 * 7 and y.shape[1:] == (bc.H, 14)
+    assert np.abs(y[:, 0, 7:10]).max() > 0.01  # the operator's own actions: it moves, the clone did not
+    assert m[0].all()  # the first chunk is the operator's next H actions (it drove on from the takeover)

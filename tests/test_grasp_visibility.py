@@ -25,6 +25,8 @@ def test_the_part_moves_in_the_wrist_camera_and_views_are_labelled():
     assert here["right_wrist"][1] > 0 and abs(moved["right_wrist"][0][0] - here["right_wrist"][0][0]) > 1.0
     np.testing.assert_array_equal(env.data.qpos[qadr:qadr + 7], q)  # the part is put back
     views = gv.offset_views(env, 2, 5_000_000)
+    hand_views = gv.offset_views(env, 2, 5_000_000, move="hand")
+    assert not np.array_equal(hand_views["goal"], views["goal"])
     env.close()
     assert views["images"].shape == (2, 3, 32, 32, 3) and views["goal"].shape == (2, 12)
     assert np.abs(views["goal"][:, 6:8]).max() > 0  # the moved part is where the operator now aims
