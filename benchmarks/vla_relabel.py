@@ -1,13 +1,13 @@
 """One DAgger round for the base VLA: corrective data from its own rollouts, fine-tune, evaluate.
 
     python benchmarks/vla_relabel.py --src DIR --out DIR [--variant corrective|control]
-        [--mode takeover|relabel] [--episodes 100,0] [--takeovers 3] [--operator-share 0.3]
+        [--mode takeover|relabel] [--episodes 0,100] [--takeovers 3] [--operator-share 0.3]
         [--approach-execute-steps 5] [--steps 1500] [--lr 3e-4] [--eval 50,20] [--seed-set report]
         [--workers 1]
 
 The measurement behind issue 18's "corrective data" lever (docs/findings.md). `--src` is a
 `benchmarks/vla_single_task.py` output directory (its demos/, corpus/, vla.pt and train.json).
-1. `rlt.data.relabel.relabel_rollouts` on `--episodes` (full,critical) seeds, the source VLA driving
+1. `rlt.data.relabel.relabel_rollouts` on `--episodes` (critical,full) seeds, the source VLA driving
    at the base's cadence: `--mode takeover`, the operator takes over `--takeovers` times per seed
    shortly before the learner's episode ends and its continuation is recorded; `--mode relabel`,
    every learner frame gets the operator's one-step label (the operator drives a chunk with
@@ -42,18 +42,9 @@ from rlt.vla.dataset import ChunkDataset
 from rlt.vla.demos import load_training_episodes
 from rlt.vla.perception import RIGHT_X, RIGHT_Y, goal_predictions, render_views
 from rlt.vla.train import TrainConfig, pretrain
+from vla_single_task import pair  # benchmarks/ is on the path when run as a script
 
 CLIP = 0.05  # m: the goal head's labels are clipped here (rlt.vla.perception); compare inside it
-
-
-def pair(value: str, name: str) -> tuple[int, int]:
-    try:
-        a, b = (int(v) for v in value.split(","))
-    except ValueError:
-        raise click.BadParameter(f"{value!r} is not A,B", param_hint=name) from None
-    if a < 0 or b < 0:
-        raise click.BadParameter(f"{value!r}: counts must be >= 0", param_hint=name)
-    return a, b
 
 
 def goal_error(vla, views: dict) -> dict:
@@ -89,7 +80,7 @@ def learner_views(root: Path, instruction: str) -> dict:
 @click.option("--out", required=True, type=click.Path(file_okay=False))
 @click.option("--variant", default="corrective", show_default=True, type=click.Choice(["corrective", "control"]))
 @click.option("--mode", default="takeover", show_default=True, type=click.Choice(["takeover", "relabel"]))
-@click.option("--episodes", default="100,0", show_default=True, help="Learner rollouts (seeds): full,critical.")
+@click.option("--episodes", default="0,100", show_default=True, help="Learner rollouts (seeds): critical,full.")
 @click.option("--takeovers", default=3, show_default=True, type=click.IntRange(min=1), help="Takeovers per seed.")
 @click.option("--operator-share", default=0.0, show_default=True, type=click.FloatRange(0.0, 1.0),
               help="--mode relabel: the chance that the operator drives a chunk.")
@@ -103,7 +94,7 @@ def learner_views(root: Path, instruction: str) -> dict:
 def main(src, out, variant, mode, episodes, takeovers, operator_share, approach_execute_steps, steps, lr, eval_counts, seed_set,
          threads, workers):
     src, out = Path(src), Path(out)
-    full, critical = pair(episodes, "--episodes")
+    critical, full = pair(episodes, "--episodes")
     n_crit, n_full = pair(eval_counts, "--eval")
     trained = json.loads((src / "train.json").read_text())
     (task,) = trained["tasks"]
@@ -155,7 +146,7 @@ def main(src, out, variant, mode, episodes, takeovers, operator_share, approach_
         rows = evaluate_vla(str(run_dir / "vla.pt"), task, setting, n, workers=workers, seed_set=seed_set,
                             approach_execute_steps=approach_execute_steps)
         ends = collections.Counter(r["outcome"] for r in rows)
-        result = {"task": task, "src": str(src), "variant": variant, "mode": mode, "seeds": [full, critical],
+        result = {"task": task, "src": str(src), "variant": variant, "mode": mode, "seeds": [critical, full],
                   "takeovers": takeovers, "operator_share": operator_share, "steps": steps, "lr": lr, "setting": setting,
                   "seed_set": seed_set, "approach_execute_steps": approach_execute_steps,
                   "success": ends["success"], "episodes": n, "ends": dict(ends.most_common()),

@@ -22,18 +22,29 @@ TINY = dict(image_size=16, chunk_size=8, expert_steps_per_token=4, d_model=32, n
 
 
 class CountingPolicy(VLAPolicy):
-    """A VLAPolicy that records at which steps it planned a chunk."""
+    """A VLAPolicy that records at which steps it planned a chunk, and what it did."""
 
     def __init__(self, *a, **k):
         super().__init__(*a, **k)
-        self.plans, self.calls = [], 0
+        self.plans, self.calls, self.actions = [], 0, []
 
     def act(self, obs, instruction=None):
         if self.chunk is None or self.index >= self.execute_steps:
             assert "base" in obs  # it is given the cameras whenever it plans
             self.plans.append(self.calls)
         self.calls += 1
-        return super().act(obs, instruction)
+        self.actions.append(super().act(obs, instruction))
+        return self.actions[-1]
+
+
+def tiny_learner():
+    """A seeded untrained tiny VLA, an unrendered critical-phase Ethernet env at its image size, and
+    a CountingPolicy of it re-planning every 4 steps."""
+    import torch
+
+    torch.manual_seed(0)
+    vla = VLA(VLAConfig(**TINY))
+    return vla, make_env("ethernet", "critical", image_size=16, render=False), CountingPolicy(vla, execute_steps=4)
 
 
 def test_with_the_operator_driving_every_chunk_it_is_the_operator_corpus():
@@ -51,11 +62,9 @@ def test_with_the_operator_driving_every_chunk_it_is_the_operator_corpus():
 
 
 def test_the_learner_drives_at_the_base_cadence_and_the_operator_labels(tmp_path):
-    torch = pytest.importorskip("torch")
-    torch.manual_seed(0)
-    vla = VLA(VLAConfig(**TINY))
-    env = make_env("ethernet", "critical", image_size=16, render=False)
-    policy = CountingPolicy(vla, execute_steps=4)
+    import torch
+
+    vla, env, policy = tiny_learner()
     cfg = RelabelConfig(mode="relabel", operator_share=0.0, execute_steps=4, approach_execute_steps=2, image_stride=2)
     with torch.no_grad():
         r, extra = run_relabelled_episode(env, policy, cfg, 5, 6)
@@ -65,18 +74,15 @@ def test_the_learner_drives_at_the_base_cadence_and_the_operator_labels(tmp_path
     assert policy.plans == list(range(0, r.steps, 4))
     assert r.frames.action.shape == (r.steps, 14) and r.frames.goal.shape == (r.steps, 12)
     assert len(r.frames.image_frames) == len(range(0, r.steps, 2))
-    # the labels are the operator's, not what the (untrained) learner did: they move the hands
-    # towards the goal, so they are not the learner's near-random actions
-    assert np.isfinite(r.frames.action).all() and np.abs(r.frames.action[:, :6]).max() > 0.0
-
+    # the labels are the operator's, not what the (untrained) learner did
+    assert np.isfinite(r.frames.action).all() and len(policy.actions) == r.steps
+    assert np.abs(r.frames.action - np.stack(policy.actions)).max() > 0.1
 
 
 def test_a_takeover_replays_the_learner_and_records_the_operator_from_there(tmp_path):
-    torch = pytest.importorskip("torch")
-    torch.manual_seed(0)
-    vla = VLA(VLAConfig(**TINY))
-    env = make_env("ethernet", "critical", image_size=16, render=False)
-    policy = VLAPolicy(vla, execute_steps=4)
+    import torch
+
+    vla, env, policy = tiny_learner()
     actor = PhaseCadence(RenderOnReplan(policy, env), policy, env, 2)
     cfg = RelabelConfig(execute_steps=4, approach_execute_steps=2, image_stride=3, record_steps=12, chunk_size=8,
                         takeovers=2, takeover_window=20)
