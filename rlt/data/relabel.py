@@ -64,7 +64,7 @@ class RelabelConfig:
     label: str = "intended"  # the operator's action recorded: "intended" or "executed"
     teleop: TeleopConfig = field(default_factory=TeleopConfig)
     noise_scale: float = 1.0  # the learner's flow-noise temperature (VLAPolicy)
-    workers: int = 1  # outputs are identical for any value
+    workers: int = 1  # processes; each episode is seeded on its own and written in seed order
 
     def __post_init__(self):
         if self.mode not in MODES:
@@ -262,8 +262,9 @@ def _job(args) -> list[tuple[EpisodeResult, dict]]:
 
 def relabel_rollouts(vla_path: Path | str, task: str, cfg: RelabelConfig, out_dir: Path | str,
                      progress: Callable[[EpisodeResult], None] | None = None) -> dict:
-    """Roll out the VLA at `vla_path` on `task`, relabel every frame with the operator, and write the
-    episodes to `out_dir` (the corpus layout, atomically); returns the report per setting."""
+    """Roll out the VLA at `vla_path` on `task`, have the operator correct it (`cfg.mode`: take over
+    from its states, or label every state it visits), and write the episodes to `out_dir` (the
+    corpus layout, atomically); returns the report per setting."""
     if task not in TASKS:
         raise ValueError(f"unknown task {task!r}; known: {list(TASKS)}")
     if not Path(vla_path).is_file():
