@@ -96,9 +96,9 @@ def learn(env, n: int, steps: int, image_size: int, move: str = "part") -> None:
               f"corr {np.corrcoef(pred[:, k], g[:, k])[0, 1]:.2f}", flush=True)
 
 
-def part_centroid(env, body: str, qadr: int, q: np.ndarray, offset) -> dict[str, tuple[float, int]]:
+def part_centroid(env, qadr: int, q: np.ndarray, offset) -> dict[str, tuple[float, int]]:
     """Per camera: the centroid (pixels, along the image's (x, y)) and size of the part's pixels
-    with the part at `q` moved by `offset` (world x, y)."""
+    with the part (free joint at qpos `qadr`) at `q` moved by `offset` (world x, y)."""
     def render(pos_shift):
         env.data.qpos[qadr:qadr + 7] = q
         env.data.qpos[qadr:qadr + 3] += pos_shift
@@ -153,16 +153,15 @@ def main(task, seeds, above, shift, image_size, wrist_pos, wrist_xyaxes, wrist_f
                 print(f"  seed {seed}: the operator never came within {NEAR * 1e3:.0f} mm / {height * 1e3:.0f} mm")
                 continue
             q = env.data.qpos[qadr:qadr + 7].copy()
-            base = part_centroid(env, part.body, qadr, q, (0.0, 0.0))
+            base = part_centroid(env, qadr, q, (0.0, 0.0))
+            moved = []  # per axis: the part at -shift and +shift (every camera rendered once each)
+            for axis in (0, 1):
+                lo, hi = np.zeros(2), np.zeros(2)
+                lo[axis], hi[axis] = -shift, shift
+                moved.append((part_centroid(env, qadr, q, lo), part_centroid(env, qadr, q, hi)))
             cells = []
             for cam in CAMERAS:
-                per_axis = []
-                for axis in (0, 1):
-                    lo, hi = np.zeros(2), np.zeros(2)
-                    lo[axis], hi[axis] = -shift, shift
-                    c_lo = part_centroid(env, part.body, qadr, q, lo)[cam][0]
-                    c_hi = part_centroid(env, part.body, qadr, q, hi)[cam][0]
-                    per_axis.append((c_hi - c_lo) / (2 * shift * 1e3))
+                per_axis = [(c_hi[cam][0] - c_lo[cam][0]) / (2 * shift * 1e3) for c_lo, c_hi in moved]
                 cells.append(f"{cam} x ({per_axis[0][0]:+.2f}, {per_axis[0][1]:+.2f}) "
                              f"y ({per_axis[1][0]:+.2f}, {per_axis[1][1]:+.2f}) [{base[cam][1]}]")
             print(f"  {d[2] * 1e3:4.0f} mm above, {np.hypot(d[0], d[1]) * 1e3:4.1f} mm off, seed {seed}: "

@@ -40,7 +40,7 @@ from rlt.eval.vla_eval import evaluate_vla
 from rlt.vla.checkpoint import load_vla, save_vla
 from rlt.vla.dataset import ChunkDataset
 from rlt.vla.demos import load_training_episodes
-from rlt.vla.perception import RIGHT_X, RIGHT_Y, goal_predictions, render_views
+from rlt.vla.perception import goal_errors, render_views
 from rlt.vla.train import TrainConfig, pretrain
 from vla_single_task import pair  # benchmarks/ is on the path when run as a script
 
@@ -49,13 +49,11 @@ CLIP = 0.05  # m: the goal head's labels are clipped here (rlt.vla.perception); 
 
 def goal_error(vla, views: dict) -> dict:
     """Median |error| (mm) of the right hand's goal x / y on `views` whose label is inside the clip."""
-    g = views["goal"]
-    inside = np.all(np.abs(g[:, 6:9]) < CLIP, axis=1)
+    inside = np.all(np.abs(views["goal"][:, 6:9]) < CLIP, axis=1)
     if not inside.any():
         return {"views": 0}
-    err = np.abs(goal_predictions(vla, views) - g)[inside]
-    return {"views": int(inside.sum()), "x_mm": round(float(np.median(err[:, RIGHT_X])) * 1e3, 2),
-            "y_mm": round(float(np.median(err[:, RIGHT_Y])) * 1e3, 2)}
+    err = goal_errors(vla, {**views, "images": views["images"][inside], "goal": views["goal"][inside]})
+    return {"views": int(inside.sum()), "x_mm": round(err["x_mm"], 2), "y_mm": round(err["y_mm"], 2)}
 
 
 def learner_views(root: Path, instruction: str) -> dict:
@@ -99,8 +97,9 @@ def main(src, out, variant, mode, episodes, takeovers, operator_share, approach_
     trained = json.loads((src / "train.json").read_text())
     (task,) = trained["tasks"]
     args = trained["args"]
+    vla = load_vla(src / "vla.pt", device="cpu")
     relabel = RelabelConfig(mode=mode, episodes_full=full, episodes_critical=critical, takeovers=takeovers,
-                            operator_share=operator_share, chunk_size=load_vla(src / "vla.pt").config.chunk_size,
+                            operator_share=operator_share, chunk_size=vla.config.chunk_size,
                             approach_execute_steps=approach_execute_steps, image_stride=args["corpus_stride"],
                             workers=workers)
     train = TrainConfig(steps=steps, lr=lr, flow_samples=args["flow_samples"], rotation_weight=args["rotation_weight"],
@@ -109,7 +108,6 @@ def main(src, out, variant, mode, episodes, takeovers, operator_share, approach_
     torch.set_num_threads(threads)
     timings = {}
     relabel_dir = out / "data" / task
-    vla = load_vla(src / "vla.pt", device="cpu")
     relabelled = []
     if variant == "corrective":
         t0 = time.perf_counter()

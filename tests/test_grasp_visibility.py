@@ -20,26 +20,37 @@ def test_the_part_moves_in_the_wrist_camera_and_views_are_labelled():
     assert d is not None and np.hypot(d[0], d[1]) < gv.NEAR and d[2] < 0.045
     qadr = env.model.jnt_qposadr[env.model.body_jntadr[env.model.body(part.body).id]]
     q = env.data.qpos[qadr:qadr + 7].copy()
-    here = gv.part_centroid(env, part.body, qadr, q, (0.0, 0.0))
-    moved = gv.part_centroid(env, part.body, qadr, q, (0.01, 0.0))
+    here = gv.part_centroid(env, qadr, q, (0.0, 0.0))
+    moved = gv.part_centroid(env, qadr, q, (0.01, 0.0))
     assert here["right_wrist"][1] > 0 and abs(moved["right_wrist"][0][0] - here["right_wrist"][0][0]) > 1.0
     np.testing.assert_array_equal(env.data.qpos[qadr:qadr + 7], q)  # the part is put back
     views = gv.offset_views(env, 2, 5_000_000)
     hand_views = gv.offset_views(env, 2, 5_000_000, move="hand")
-    assert not np.array_equal(hand_views["goal"], views["goal"])
+    still = gv.offset_views(env, 2, 5_000_000, max_offset=0.0)  # the same states, nothing moved
     env.close()
     assert views["images"].shape == (2, 3, 32, 32, 3) and views["goal"].shape == (2, 12)
-    assert np.abs(views["goal"][:, 6:8]).max() > 0  # the moved part is where the operator now aims
+    # the same shift of the part or of the hand moves the operator's sideways goal by +s or -s
+    shift = (views["goal"][:, 6:8] - hand_views["goal"][:, 6:8]) / 2
+    assert np.abs(shift).max() > 0.002
+    np.testing.assert_allclose((views["goal"][:, 6:8] + hand_views["goal"][:, 6:8]) / 2, still["goal"][:, 6:8],
+                               atol=1e-5)
 
 
 def test_a_wrist_camera_from_the_command_line_is_rendered():
     gv = load_benchmark("grasp_visibility")
     before = dict(scene.WRIST_CAMERA)
     try:
-        result = CliRunner().invoke(gv.main, ["--seeds", "3", "--above", "0.045", "--image-size", "32",
-                                              "--wrist-pos", "0 -0.015 -0.015", "--wrist-xyaxes", "1 0 0 0 0.92 0.39"])
-        assert result.exit_code == 0, result.output
-        assert "'pos': '0 -0.015 -0.015'" in result.output and "right_wrist x" in result.output
+        args = ["--seeds", "3", "--above", "0.045", "--image-size", "32"]
+        result = CliRunner().invoke(gv.main, args + ["--wrist-pos", "0 -0.015 -0.015",
+                                                     "--wrist-xyaxes", "1 0 0 0 0.92 0.39"])
+        default = CliRunner().invoke(gv.main, args)
+        assert result.exit_code == 0 == default.exit_code, result.output + default.output
+        assert "'pos': '0 -0.015 -0.015'" in result.output
+
+        def wrist(out):  # the right wrist camera's cell of the measurement line
+            return out.splitlines()[1].split("right_wrist")[1]
+
+        assert wrist(result.output) != wrist(default.output)  # another camera, other pixels
         bad = CliRunner().invoke(gv.main, ["--wrist-pos", "0 0"])
         assert bad.exit_code != 0 and "--wrist-pos" in bad.output
     finally:

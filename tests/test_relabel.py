@@ -87,16 +87,18 @@ def test_a_takeover_replays_the_learner_and_records_the_operator_from_there(tmp_
     cfg = RelabelConfig(execute_steps=4, approach_execute_steps=2, image_stride=3, record_steps=12, chunk_size=8,
                         takeovers=2, takeover_window=20)
     with torch.no_grad():
-        end, outcome = learner_end(env, actor, 5, 6 + 2)
-        assert (end, outcome) == learner_end(env, actor, 5, 6 + 2)  # reproducible
+        actions, outcome = learner_end(env, actor, 5, 6 + 2)
+        again, outcome2 = learner_end(env, actor, 5, 6 + 2)
+        assert outcome == outcome2 and np.array_equal(np.stack(actions), np.stack(again))  # reproducible
+        end = len(actions)
         at = takeover_points(cfg, end, 6)
         assert len(at) == 2 and all(max(0, end - 20) <= a < end for a in at)
-        # the learner's own state at the takeover step, by hand
+        # the learner's own state at the takeover step, by running the learner again
         obs, _ = env.reset(seed=5)
         actor.reset(6 + 2)
         for _ in range(at[0]):
             obs = env.step(actor.act(obs))[0]
-        r = run_takeover(env, actor, cfg, 5, 6, at[0])
+        r = run_takeover(env, actions[:at[0]], cfg, 5, 6)  # its replayed actions reach the same state
     env.close()
     np.testing.assert_array_equal(r.frames.proprio[0], obs["proprio"])
     assert r.steps <= cfg.record_steps + cfg.chunk_size - 1

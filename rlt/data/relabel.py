@@ -6,9 +6,9 @@ own cadence (`PhaseCadence`: every `approach_execute_steps` until the critical-p
 fires, a fresh chunk there, then every `execute_steps`), and the reactive operator labels what it
 visits. Two ways (`mode`):
 - "takeover" (HG-DAgger, Kelly et al. 2019): a first pass finds where the learner's episode ends
-  (a failure, the handoff or the time limit); then, `takeovers` times per seed, the same learner
-  rollout is replayed up to a step drawn in the `takeover_window` steps before that end, and the
-  operator takes over from there. The operator's own continuation is recorded (cameras on its
+  (a failure, the handoff or the time limit); then, `takeovers` times per seed, its actions are
+  replayed up to a step drawn in the `takeover_window` steps before that end, and the operator
+  takes over from there. The operator's own continuation is recorded (cameras on its
   first `record_steps` frames, actions `chunk_size` further), so every chunk label is a plan the
   operator carried out from a state the learner led it to: recoveries from the learner's misses.
 - "relabel" (the textbook DAgger label): the operator runs beside the learner every step and
@@ -147,38 +147,38 @@ def run_relabelled_episode(env: BimanualEnv, policy, cfg: RelabelConfig, env_see
     return result, {"operator_steps": operator_steps, "handed_over": handed_over}
 
 
-def learner_end(env: BimanualEnv, actor, env_seed: int, seed: int) -> tuple[int, str]:
-    """How many steps the learner `actor` drives from `env.reset(seed=env_seed)` (its flow noise
-    seeded by `seed`) before its episode ends or, from a reset before the critical phase, the
-    critical-phase detector fires (the handoff); and how it ended ("handoff", "success", "timeout"
-    or the failure's name)."""
+def learner_end(env: BimanualEnv, actor, env_seed: int, seed: int) -> tuple[list[np.ndarray], str]:
+    """The actions the learner `actor` takes from `env.reset(seed=env_seed)` (its flow noise seeded
+    by `seed`) until its episode ends or, from a reset before the critical phase, the critical-phase
+    detector fires (the handoff); and how it ended ("handoff", "success", "timeout" or the
+    failure's name)."""
     obs, info = env.reset(seed=env_seed)
     actor.reset(seed)
     before = not env.critical_latched
-    t = 0
+    actions = []
     while True:
-        obs, _, terminated, truncated, info = env.step(actor.act(obs))
-        t += 1
+        actions.append(actor.act(obs))
+        obs, _, terminated, truncated, info = env.step(actions[-1])
         if before and env.critical_latched and not terminated:
-            return t, "handoff"
+            return actions, "handoff"
         if terminated or truncated:
-            return t, "success" if info["success"] else (info.get("failure_reason") or "timeout")
+            return actions, "success" if info["success"] else (info.get("failure_reason") or "timeout")
 
 
-def run_takeover(env: BimanualEnv, actor, cfg: RelabelConfig, env_seed: int, teleop_seed: int,
-                 takeover_at: int) -> EpisodeResult:
-    """Replay the learner's rollout (as `learner_end` ran it) for `takeover_at` steps, then let the
-    operator drive; returns the operator's continuation as an episode (its frames from the
-    takeover: cameras on the first `record_steps`, actions up to `chunk_size` - 1 further)."""
+def run_takeover(env: BimanualEnv, learner_actions: list[np.ndarray], cfg: RelabelConfig, env_seed: int,
+                 teleop_seed: int) -> EpisodeResult:
+    """Replay the learner's actions (`learner_end`'s; the simulation is deterministic, so no VLA call
+    or render is repeated) from `env.reset(seed=env_seed)`, then let the operator drive; returns the
+    operator's continuation as an episode (its frames from the takeover: cameras on the first
+    `record_steps`, actions up to `chunk_size` - 1 further)."""
     obs, info = env.reset(seed=env_seed)
-    actor.reset(teleop_seed + 2)
     tel = make_teleop(env, cfg.teleop, seed=teleop_seed)
-    for _ in range(takeover_at):  # the operator watches (its script follows the episode), the learner drives
+    for action in learner_actions:  # the operator watches (its script follows the episode), the learner drives
         tel.act(obs)
-        obs, _, terminated, truncated, info = env.step(actor.act(obs))
+        obs, _, terminated, truncated, info = env.step(action)
         if terminated or truncated:
-            raise RuntimeError(f"seed {env_seed}: the learner's replay ended before step {takeover_at}: "
-                               "its rollout is not reproducible")
+            raise RuntimeError(f"seed {env_seed}: the learner's replay ended before step {len(learner_actions)}: "
+                               "the simulation is not deterministic")
     stats0 = (tel.stats.critical_steps, tel.stats.retreats, tel.stats.pauses)
     proprio, actions, critical, keyframes, goals = [], [], [], [], []
     images: dict[str, list] = {cam: [] for cam in CAMERAS}
@@ -220,10 +220,10 @@ def run_takeovers(env: BimanualEnv, actor, cfg: RelabelConfig, env_seed: int,
                   teleop_seed: int) -> list[tuple[EpisodeResult, dict]]:
     """Every takeover of one seed: [(the operator's continuation, {"takeover_at", "learner_end",
     "learner_outcome"})]."""
-    end, outcome = learner_end(env, actor, env_seed, teleop_seed + 2)
-    return [(run_takeover(env, actor, cfg, env_seed, teleop_seed, at),
-             {"takeover_at": at, "learner_end": end, "learner_outcome": outcome})
-            for at in takeover_points(cfg, end, teleop_seed)]
+    actions, outcome = learner_end(env, actor, env_seed, teleop_seed + 2)
+    return [(run_takeover(env, actions[:at], cfg, env_seed, teleop_seed),
+             {"takeover_at": at, "learner_end": len(actions), "learner_outcome": outcome})
+            for at in takeover_points(cfg, len(actions), teleop_seed)]
 
 
 _WORKER: dict = {}
