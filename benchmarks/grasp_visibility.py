@@ -30,50 +30,12 @@ import numpy as np
 from rlt.envs import scene
 from rlt.envs.base import CAMERAS
 from rlt.envs.registry import TASKS, make_env, make_teleop
-
-NEAR = 0.012  # m: sideways distance of the hand's grasp site from the part's that counts as "over it"
-
-
-def approach_until(env, tel, obs, side: str, body: str, height: float):
-    """Let the operator drive until `side`'s grasp site is within NEAR of `body`'s sideways and less
-    than `height` above it; returns that site offset, or None if it never gets there."""
-    for _ in range(env.time_limit_steps):
-        d = env.site_pos(f"{side}_grasp") - env.site_pos(f"{body}_grasp")
-        if np.hypot(d[0], d[1]) < NEAR and d[2] < height:
-            return d
-        obs, _, terminated, truncated, _ = env.step(tel.act(obs))
-        if terminated or truncated:
-            return None
-    return None
+from rlt.vla.perception import NEAR, approach_until, grasp_views
 
 
-def offset_views(env, n: int, seed0: int, max_offset: float = 0.015, move: str = "part") -> dict:
-    """`n` views near the grasp with the part (`move` "part") or the grasping hand and its drive
-    target ("hand": the part stays on its stand, so only the hand-part relation says where it is)
-    moved sideways at random, and the operator's goal offsets there (rlt.vla.perception's views)."""
-    part = env.graspables[0]
-    body = part.body if move == "part" else f"{part.side}_hand"
-    qadr = env.model.jnt_qposadr[env.model.body_jntadr[env.model.body(body).id]]
-    side = scene.HAND_SIDES.index(part.side)
-    rng = np.random.default_rng(seed0)
-    images, goals = [], []
-    seed = seed0
-    while len(goals) < n:
-        seed += 1
-        obs, _ = env.reset(seed=seed)
-        tel = make_teleop(env, seed=seed)
-        if approach_until(env, tel, obs, part.side, part.body, rng.uniform(0.015, 0.05)) is None:
-            continue
-        shift = rng.uniform(-max_offset, max_offset, 2)
-        env.data.qpos[qadr:qadr + 2] += shift
-        if move == "hand":
-            env._target_pos[side, :2] += shift  # the drive target moves with the hand: no pull either way
-        mujoco.mj_forward(env.model, env.data)
-        tel.act()  # the operator's command for the moved part (goal_offsets reads it)
-        frame = env.render_cameras()
-        images.append(np.stack([frame[c] for c in CAMERAS]))
-        goals.append(tel.goal_offsets())
-    return {"images": np.stack(images), "goal": np.stack(goals).astype(np.float32), "instruction": env.instruction}
+def seed_pairs(first: int, n: int):
+    """(env_seed, teleop_seed) = (s, s) for s from `first`: this benchmark's own seeds."""
+    return ((s, s) for s in range(first, first + n))
 
 
 def learn(env, n: int, steps: int, image_size: int, move: str = "part") -> None:
@@ -83,8 +45,8 @@ def learn(env, n: int, steps: int, image_size: int, move: str = "part") -> None:
     from rlt.vla.perception import RIGHT_X, RIGHT_Y, PerceptionConfig, goal_predictions, train_perception
 
     torch.set_num_threads(1)
-    train_views = offset_views(env, n, 5_000_000, move=move)
-    test_views = offset_views(env, 300, 6_000_000, move=move)
+    train_views = grasp_views(env, seed_pairs(5_000_001, 3 * n), n, move=move)
+    test_views = grasp_views(env, seed_pairs(6_000_001, 900), 300, move=move)
     torch.manual_seed(0)
     vla = VLA(VLAConfig(image_size=image_size))
     train_perception(vla, [train_views], PerceptionConfig(steps=steps, resets_critical=1))

@@ -1,5 +1,6 @@
-"""benchmarks/grasp_visibility.py: the part's pixels move with its offset in the wrist camera, a
-wrist camera given on the command line is the one rendered, and offset views carry their labels."""
+"""benchmarks/grasp_visibility.py: the part's pixels move with its offset in the wrist camera, and a
+wrist camera given on the command line is the one rendered (its offset views are
+rlt.vla.perception.grasp_views, tested in test_perception)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from rlt.envs import scene
 from rlt.envs.registry import make_env, make_teleop
 
 
-def test_the_part_moves_in_the_wrist_camera_and_views_are_labelled():
+def test_the_part_moves_in_the_wrist_camera():
     gv = load_benchmark("grasp_visibility")
     env = make_env("ethernet", "full", image_size=32, render=False)
     part = env.graspables[0]
@@ -24,16 +25,7 @@ def test_the_part_moves_in_the_wrist_camera_and_views_are_labelled():
     moved = gv.part_centroid(env, qadr, q, (0.01, 0.0))
     assert here["right_wrist"][1] > 0 and abs(moved["right_wrist"][0][0] - here["right_wrist"][0][0]) > 1.0
     np.testing.assert_array_equal(env.data.qpos[qadr:qadr + 7], q)  # the part is put back
-    views = gv.offset_views(env, 2, 5_000_000)
-    hand_views = gv.offset_views(env, 2, 5_000_000, move="hand")
-    still = gv.offset_views(env, 2, 5_000_000, max_offset=0.0)  # the same states, nothing moved
     env.close()
-    assert views["images"].shape == (2, 3, 32, 32, 3) and views["goal"].shape == (2, 12)
-    # the same shift of the part or of the hand moves the operator's sideways goal by +s or -s
-    shift = (views["goal"][:, 6:8] - hand_views["goal"][:, 6:8]) / 2
-    assert np.abs(shift).max() > 0.002
-    np.testing.assert_allclose((views["goal"][:, 6:8] + hand_views["goal"][:, 6:8]) / 2, still["goal"][:, 6:8],
-                               atol=1e-5)
 
 
 def test_a_wrist_camera_from_the_command_line_is_rendered():

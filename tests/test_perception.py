@@ -8,8 +8,10 @@ import torch
 
 from rlt.data.collect import episode_seeds
 from rlt.vla.model import VLA, VLAConfig
-from rlt.vla.perception import (PerceptionConfig, goal_errors, load_perception, render_views, run_perception,
-                                train_perception)
+from rlt.envs.registry import make_env
+from rlt.vla.perception import (NEAR, PerceptionConfig, goal_errors, grasp_views, load_perception, render_grasp_views,
+                                render_views, run_perception, train_perception, view_batches)
+from rlt.vla.train import TrainConfig, pretrain
 
 torch.set_num_threads(1)
 
@@ -41,6 +43,66 @@ def test_rollout_views_are_taken_along_the_operators_approach():
     assert any(moved)
     for i in np.flatnonzero(moved):
         assert not np.allclose(a["goal"][i], reset["goal"][i])
+
+
+def test_grasp_views_move_the_hand_or_the_part_off_the_grasp_and_the_label_follows():
+    env = make_env("ethernet", "full", image_size=32, render=False)
+    seeds = [(s, s) for s in range(5_000_001, 5_000_010)]
+    hand = grasp_views(env, seeds, 2)
+    part = grasp_views(env, seeds, 2, move="part")
+    still = grasp_views(env, seeds, 2, max_offset=0.0)  # the same states (and draws), nothing moved
+    # the operator really stopped over the plug, below the highest grasp height
+    d = env.site_pos("right_grasp") - env.site_pos("plug_grasp")
+    env.close()
+    assert hand["images"].shape == (2, 3, 32, 32, 3) and hand["goal"].shape == (2, 12)
+    assert abs(still["goal"][:, 6:8]).max() < NEAR + 0.01 and np.hypot(*d[:2]) < 0.015 + NEAR
+    # the same shift of the hand or of the part moves the operator's sideways goal by -s or +s
+    shift = (part["goal"][:, 6:8] - hand["goal"][:, 6:8]) / 2
+    assert np.abs(shift).max() > 0.002
+    np.testing.assert_allclose((part["goal"][:, 6:8] + hand["goal"][:, 6:8]) / 2, still["goal"][:, 6:8], atol=1e-5)
+    assert not np.array_equal(hand["images"], still["images"])
+    # the library's stream: deterministic, on seeds of its own
+    a, b = render_grasp_views("ethernet", 2, 32), render_grasp_views("ethernet", 2, 32)
+    assert np.array_equal(a["images"], b["images"]) and np.array_equal(a["goal"], b["goal"])
+    own = {s for s, _ in episode_seeds(0, "ethernet", "full", "grasp_views", 50)}
+    for purpose in ("stats", "demos", "corpus", "perception", "relabel"):
+        assert not own & {s for s, _ in episode_seeds(0, "ethernet", "full", purpose, 50)}
+    with pytest.raises(RuntimeError, match="only 0"):
+        grasp_views(make_env("ethernet", "full", image_size=32, render=False), [], 1)
+
+
+def test_view_batches_add_their_goal_loss_to_the_vla_training(tmp_path):
+    from rlt.data.collect import run_teleop_episode
+    from rlt.data.demos import DatasetWriter
+    from rlt.vla.dataset import ChunkDataset
+    from rlt.vla.demos import load_training_episodes
+
+    env = make_env("ethernet", "critical", render=False, image_size=32)
+    r = run_teleop_episode(env, None, 3, 4, record=True, image_stride=7)
+    env.close()
+    w = DatasetWriter(tmp_path / "d", "ethernet", "x", fps=50.0, image_size=32)
+    w.add(r.frames)
+    w.close()
+    ds = ChunkDataset(load_training_episodes(tmp_path / "d"), chunk_size=10)
+    views = [render_views("ethernet", "critical", 6, 32)]
+
+    def trained(with_views: bool) -> VLA:
+        torch.manual_seed(0)
+        vla = VLA(VLAConfig(**TINY, chunk_size=10))
+        cfg = TrainConfig(steps=60, batch_size=4, lr=3e-3, progress=False, log_every=20, goal_weight=1.0)
+        pretrain(vla, ds, cfg, goal_batches=view_batches(vla, views, 4) if with_views else None)
+        return vla
+
+    plain, with_views = trained(False), trained(True)
+    batch = next(view_batches(plain, views, 6))
+    assert len(batch["instruction"]) == 6 and torch.all(batch["proprio"] == plain.proprio_mean)
+    with torch.no_grad():  # the views' own goal loss is what the extra batches lower
+        assert with_views.goal_loss(batch).item() < plain.goal_loss(batch).item()
+    with pytest.raises(ValueError, match="goal_batches need"):
+        pretrain(VLA(VLAConfig(**TINY, chunk_size=10)), ds, TrainConfig(steps=1, progress=False),
+                 goal_batches=view_batches(VLA(VLAConfig(**TINY)), views, 2))
+    with pytest.raises(ValueError, match="batch_size"):
+        next(view_batches(VLA(VLAConfig(**TINY)), views, 0))
 
 
 def test_training_moves_only_the_backbone_and_goal_head_and_ignores_proprio():
@@ -78,8 +140,13 @@ def test_config_is_checked():
         PerceptionConfig(rollout_steps=1.5)
     with pytest.raises(ValueError, match="rollout_share"):
         PerceptionConfig(rollout_share=1.5)
-    with pytest.raises(ValueError, match="needs resets"):
+    with pytest.raises(ValueError, match="needs views"):
         PerceptionConfig(steps=10, resets_critical=0, resets_full=0)
+    PerceptionConfig(steps=10, resets_critical=0, grasp_views=5)  # grasp views alone are views
+    with pytest.raises(ValueError, match="grasp_offset"):
+        PerceptionConfig(grasp_offset=0.0)
+    with pytest.raises(ValueError, match="move"):
+        grasp_views(None, [], 1, move="plug")
     with pytest.raises(ValueError, match="steps is 0"):
         train_perception(VLA(VLAConfig(**TINY)), [render_views("ethernet", "critical", 1, 32)], PerceptionConfig())
     with pytest.raises(ValueError, match="steps is 0"):

@@ -446,6 +446,15 @@ class BimanualEnv(gym.Env):
         self.data.mocap_pos[mid] = pos
         self.data.mocap_quat[mid] = quat
 
+    def shift_hand(self, side: str, offset) -> None:
+        """Move a hand and its drive target by `offset` (world frame, m) without stepping, so
+        nothing pulls it back: a view of the hand off its path (perception views); call
+        mujoco.mj_forward before reading or rendering."""
+        offset = np.asarray(offset, dtype=float)
+        adr = self.model.jnt_qposadr[self.model.joint(f"{side}_hand_free").id]
+        self.data.qpos[adr : adr + len(offset)] += offset
+        self._target_pos[scene.HAND_SIDES.index(side), : len(offset)] += offset
+
     def set_free_body_pose(self, body: str, pos, quat=(1.0, 0.0, 0.0, 0.0)) -> None:
         bid = self.model.body(body).id
         jid = self.model.body_jntadr[bid]

@@ -18,6 +18,13 @@ free:
   at the reset, where the first and largest correction (the yaw) is read. On single-task Ethernet they did
   not help (docs/findings.md, 2026-12-21): the VLA's own goal loss already teaches the last
   millimetres. Off by default.
+- **Grasp views** (`grasp_views` > 0). The operator's approach from the full-task reset, stopped
+  once its hand is over the part and 15-50 mm above it, the hand (with its drive target) then moved
+  sideways by up to `grasp_offset` along x and y: the views a learner that drifts off the part
+  produces, which the operator's own data never shows (it is aligned there: its offsets near the
+  grasp spread ~2 mm). A VLA trained on demos and corpus did not read that offset on its own
+  rollouts (corr <= 0.15), while a backbone trained on such views reads it to ~1 mm
+  (docs/findings.md, 2026-12-21). On seeds of their own ("grasp_views" stream). Off by default.
 - **Labels.** The scripted operator's goal offsets at that state (`Teleoperator.goal_offsets`: where
   it commands each hand, relative to the hand's drive target, position and rotation), the same
   target as the VLA's auxiliary goal head (`VLA.goal_loss`).
@@ -33,8 +40,9 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any, Iterator, Mapping
 
+import mujoco
 import numpy as np
 import torch
 from tqdm.auto import tqdm
@@ -55,6 +63,8 @@ class PerceptionConfig:
     resets_full: int = 0  # views per task from the full-task (home) reset
     rollout_steps: int = 0  # views up to this many operator steps after their reset (0: at the reset)
     rollout_share: float = 0.5  # the share of views taken along the approach when rollout_steps > 0
+    grasp_views: int = 0  # views per task just before a grasp, the hand moved sideways off the part
+    grasp_offset: float = 0.015  # m: the largest sideways move of the hand in grasp views, along x and y
     steps: int = 0  # optimizer steps on the goal loss; 0 = no perception pretraining
     batch_size: int = 64
     lr: float = 1e-3  # peak AdamW lr (linear warmup, cosine to min_lr_ratio * lr)
@@ -64,12 +74,14 @@ class PerceptionConfig:
     seed: int = 0  # seeds the views' stream and the data order
 
     def __post_init__(self):
-        for name in ("resets_critical", "resets_full", "rollout_steps", "steps"):
+        for name in ("resets_critical", "resets_full", "rollout_steps", "grasp_views", "steps"):
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
                 raise ValueError(f"PerceptionConfig.{name} must be an int >= 0, got {v!r}")
-        if self.steps > 0 and self.resets_critical + self.resets_full == 0:
-            raise ValueError("PerceptionConfig: steps > 0 needs resets_critical + resets_full > 0")
+        if self.steps > 0 and self.resets_critical + self.resets_full + self.grasp_views == 0:
+            raise ValueError("PerceptionConfig: steps > 0 needs views (resets_critical + resets_full + grasp_views > 0)")
+        if not 0.0 < self.grasp_offset <= 0.05:
+            raise ValueError(f"PerceptionConfig.grasp_offset must be in (0, 0.05] m, got {self.grasp_offset!r}")
         if not 0.0 <= self.rollout_share <= 1.0:
             raise ValueError(f"PerceptionConfig.rollout_share must be in [0, 1], got {self.rollout_share!r}")
         if not (isinstance(self.batch_size, int) and self.batch_size > 0):
@@ -120,10 +132,79 @@ def render_views(task: str, setting: str, n: int, image_size: int, seed: int = 0
     return {"images": images, "goal": goals, "instruction": instruction}
 
 
+NEAR = 0.012  # m: sideways distance of the hand's grasp site from the part's that counts as "over it"
+GRASP_HEIGHTS = (0.015, 0.05)  # m: grasp views stop this far above the part's grasp site (drawn per view)
+
+
+def approach_until(env, tel, obs, side: str, body: str, height: float):
+    """Let the operator `tel` drive until `side`'s grasp site is within NEAR of `body`'s sideways
+    and less than `height` above it; returns that site offset, or None if it never gets there."""
+    for _ in range(env.time_limit_steps):
+        d = env.site_pos(f"{side}_grasp") - env.site_pos(f"{body}_grasp")
+        if np.hypot(d[0], d[1]) < NEAR and d[2] < height:
+            return d
+        obs, _, terminated, truncated, _ = env.step(tel.act(obs))
+        if terminated or truncated:
+            return None
+    return None
+
+
+def grasp_views(env, seeds, n: int, max_offset: float = PerceptionConfig.grasp_offset,
+                move: str = "hand") -> dict[str, Any]:
+    """`n` views of `env` (full-task setting) just before a grasp, one per (env_seed, teleop_seed)
+    of `seeds` that gets there: the operator drives until its hand is over a graspable part and a
+    height drawn in GRASP_HEIGHTS above it, then the hand and its drive target (`move` "hand": the
+    part stays on its stand, so only the hand-part relation says where it is) or the part ("part")
+    are moved sideways by up to `max_offset` along x and y, and the operator's goal offsets there
+    are the label. Raises if `seeds` run out first."""
+    if move not in ("hand", "part"):
+        raise ValueError(f"move must be 'hand' or 'part', got {move!r}")
+    images, goals = [], []
+    for env_seed, teleop_seed in seeds:
+        if len(goals) == n:
+            break
+        obs, _ = env.reset(seed=env_seed)
+        tel = make_teleop(env, seed=teleop_seed)
+        rng = np.random.default_rng(teleop_seed)
+        part = env.graspables[int(rng.integers(len(env.graspables)))]
+        if approach_until(env, tel, obs, part.side, part.body, rng.uniform(*GRASP_HEIGHTS)) is None:
+            continue
+        shift = rng.uniform(-max_offset, max_offset, 2)
+        if move == "hand":
+            env.shift_hand(part.side, shift)
+        else:
+            env.data.qpos[env.model.jnt_qposadr[env.model.body_jntadr[env.model.body(part.body).id]] + np.arange(2)] += shift
+        mujoco.mj_forward(env.model, env.data)
+        tel.act()  # its command for the moved state is the goal it would servo to
+        frame = env.render_cameras()
+        images.append(np.stack([frame[c] for c in CAMERAS]))
+        goals.append(tel.goal_offsets())
+    if len(goals) < n:
+        raise RuntimeError(f"grasp_views: the operator got over the part in only {len(goals)} of the seeds, {n} asked")
+    return {"images": np.stack(images), "goal": np.stack(goals).astype(np.float32), "instruction": env.instruction}
+
+
+def render_grasp_views(task: str, n: int, image_size: int, seed: int = 0,
+                       max_offset: float = PerceptionConfig.grasp_offset) -> dict[str, Any]:
+    """`n` grasp views of `task` (`grasp_views`, the hand moved) on the "grasp_views" seed stream.
+    Deterministic given the arguments."""
+    if task not in TASKS:
+        raise ValueError(f"unknown task {task!r}; known: {sorted(TASKS)}")
+    env = make_env(task, "full", image_size=image_size, render=False)
+    try:  # the operator gets over the part in nearly every episode: 2n + 10 seeds leave a margin
+        return grasp_views(env, episode_seeds(seed, task, "full", "grasp_views", 2 * n + 10), n, max_offset)
+    finally:
+        env.close()
+
+
 def collect_views(tasks, cfg: PerceptionConfig, image_size: int) -> list[dict[str, Any]]:
-    """Every task's views (one dict per task and setting with views)."""
-    return [render_views(task, setting, n, image_size, cfg.seed, cfg.rollout_steps, cfg.rollout_share)
-            for task in tasks for setting, n in (("critical", cfg.resets_critical), ("full", cfg.resets_full)) if n > 0]
+    """Every task's views (one dict per task and kind of view: critical resets, full-task resets,
+    grasp views)."""
+    views = [render_views(task, setting, n, image_size, cfg.seed, cfg.rollout_steps, cfg.rollout_share)
+             for task in tasks for setting, n in (("critical", cfg.resets_critical), ("full", cfg.resets_full)) if n > 0]
+    if cfg.grasp_views:
+        views += [render_grasp_views(task, cfg.grasp_views, image_size, cfg.seed, cfg.grasp_offset) for task in tasks]
+    return views
 
 
 def _batch(vla: VLA, views: list[dict[str, Any]], picks) -> dict[str, Any]:
@@ -168,6 +249,17 @@ def train_perception(vla: VLA, views: list[dict[str, Any]], cfg: PerceptionConfi
     return log.history
 
 
+def view_batches(vla: VLA, views: list[dict[str, Any]], batch_size: int, seed: int = 0) -> Iterator[dict[str, Any]]:
+    """Endless goal-loss batches of `batch_size` views drawn uniformly from `views` (seeded), proprio
+    at the VLA's mean as in train_perception: `rlt.vla.train.pretrain(goal_batches=)`."""
+    if not views or batch_size < 1:
+        raise ValueError("view_batches needs views and batch_size >= 1")
+    index = [(v, i) for v, view in enumerate(views) for i in range(len(view["goal"]))]
+    rng = np.random.default_rng(seed)
+    while True:
+        yield _batch(vla, views, [index[int(k)] for k in rng.integers(len(index), size=batch_size)])
+
+
 @torch.no_grad()
 def goal_predictions(vla: VLA, views: dict[str, Any]) -> np.ndarray:
     """The goal head's (n, 12) predictions on `views` (one task and setting), in the labels' units,
@@ -206,6 +298,9 @@ def run_perception(cfg: PerceptionConfig, model, tasks, out_path, held_out: int 
     views = collect_views(tasks, cfg, model.image_size)
     tests = {task: render_views(task, "critical", held_out, model.image_size, cfg.seed + 1, cfg.rollout_steps,
                                 cfg.rollout_share) for task in tasks}
+    if cfg.grasp_views:  # and as many grasp views, where the hand is off the part
+        tests.update({f"{task}/grasp": render_grasp_views(task, held_out, model.image_size, cfg.seed + 1, cfg.grasp_offset)
+                      for task in tasks})
     t_render = time.perf_counter() - t0
     set_seed(cfg.seed)
     vla = VLA(model)

@@ -166,14 +166,20 @@ class HistoryLogger:
             bar.set_postfix({k: f"{self.history[k][-1]:.4g}" for k in self.keys})
 
 
-def pretrain(vla: VLA, dataset: ChunkDataset, cfg: TrainConfig, fit_normalization: bool = True) -> dict[str, list]:
+def pretrain(vla: VLA, dataset: ChunkDataset, cfg: TrainConfig, fit_normalization: bool = True,
+             goal_batches: Iterator[dict[str, Any]] | None = None) -> dict[str, list]:
     """Train the VLA on L_vla (flow matching) over `dataset` (all tasks' demos, language-conditioned).
 
     `fit_normalization` sets the VLA's proprio/action statistics from the dataset first.
     With `cfg.goal_weight` > 0 the goal head learns the operator's goal offsets too (VLA.goal_loss);
-    `cfg.rotation_weight` weights the rotation dims of L_vla.
+    `cfg.rotation_weight` weights the rotation dims of L_vla. `goal_batches` (e.g.
+    `rlt.vla.perception.view_batches`) adds, each step, the goal loss on one more batch that has no
+    actions (perception views), with the same weight: the backbone keeps reading what only those
+    views show while it learns to act.
     Returns history {"step", "lr", "loss", "goal_loss", "grad_norm"} (means over each logging window).
     """
+    if goal_batches is not None and not cfg.goal_weight > 0:
+        raise ValueError(f"pretrain: goal_batches need TrainConfig.goal_weight > 0, got {cfg.goal_weight!r}")
     if vla.config.goal_conditioning and not cfg.goal_weight > 0:
         raise ValueError("VLAConfig.goal_conditioning needs the goal head trained: TrainConfig.goal_weight must be > 0, "
                          f"got {cfg.goal_weight!r}")
@@ -197,6 +203,8 @@ def pretrain(vla: VLA, dataset: ChunkDataset, cfg: TrainConfig, fit_normalizatio
         z = vla.embed(batch)
         loss = vla.vla_loss(batch, z=z, flow_samples=cfg.flow_samples, dim_weights=dim_weights)
         goal = vla.goal_loss(batch, z=z) if cfg.goal_weight > 0 else torch.zeros(())
+        if goal_batches is not None:
+            goal = goal + vla.goal_loss(next(goal_batches))
         opt.zero_grad(set_to_none=True)
         (loss + cfg.goal_weight * goal).backward()
         gn = clip_grad(vla, cfg.grad_clip)
