@@ -3,7 +3,7 @@
     python benchmarks/vla_single_task.py --task ethernet --out /tmp/vla_eth [--demos 40,10]
         [--corpus 200,0] [--corpus-stride 2] [--steps 5000] [--lr 1e-3] [--flow-samples 4] [--rotation-weight 1]
         [--goal-weight 0] [--perception-steps 0] [--perception-resets 6000,0] [--perception-rollout 0] [--perception-rollout-share 0.5]
-        [--perception PATH]
+        [--perception-grasp 0] [--perception-keep 0] [--perception PATH]
         [--episodes 20] [--full-episodes 0] [--approach-execute-steps 10] [--seed-set report]
         [--model patch_size=2 ...] [--noise-scales 1,0] [--threads 1] [--workers 1]
 
@@ -19,7 +19,10 @@ this in a worktree that has it (with PYTHONPATH at the worktree: an editable ins
 to the main checkout); `--model KEY=VALUE` overrides `VLAConfig` for levers in the model. `--perception-steps N`
 first pretrains the backbone and goal head on reset views (`rlt.vla.perception`; written to
 `--out`/perception.pt, reused when present), `--perception PATH` starts from such a checkpoint
-made elsewhere (so two recipes can share one). A second
+made elsewhere (so two recipes can share one). `--perception-grasp N` adds N grasp views (the hand
+moved sideways off the plug just before the grasp, `PerceptionConfig.grasp_views`), `--perception-keep K`
+keeps K of the views in every step of the VLA's goal loss (`PerceptionConfig.keep_batch`; with
+`--perception PATH` the views described by the other `--perception-*` options are rendered for it). A second
 call with the same `--out` reuses the data and the trained VLA and evaluates again, e.g. at other
 flow-noise temperatures (`--noise-scales`); every evaluation appends a line to `results.jsonl`.
 """
@@ -76,6 +79,10 @@ def pair(value: str, name: str) -> tuple[int, int]:
               help="Perception views up to this many operator steps after their reset (PerceptionConfig.rollout_steps).")
 @click.option("--perception-rollout-share", default=PerceptionConfig.rollout_share, show_default=True, type=click.FloatRange(0.0, 1.0),
               help="The share of perception views taken along the approach (PerceptionConfig.rollout_share).")
+@click.option("--perception-grasp", default=0, show_default=True, type=click.IntRange(min=0),
+              help="Grasp views, the hand moved off the part (PerceptionConfig.grasp_views).")
+@click.option("--perception-keep", default=0, show_default=True, type=click.IntRange(min=0),
+              help="Views per VLA training step kept in the goal loss (PerceptionConfig.keep_batch).")
 @click.option("--perception", "perception_path", default=None, type=click.Path(exists=True, dir_okay=False),
               help="Start from this perception checkpoint (run_perception's) instead of training one.")
 @click.option("--model", "model_specs", multiple=True, metavar="KEY=VALUE", help="VLAConfig override (repeatable).")
@@ -91,7 +98,7 @@ def pair(value: str, name: str) -> tuple[int, int]:
 @click.option("--threads", default=1, show_default=True, help="Torch threads for training.")
 @click.option("--workers", default=1, show_default=True, help="Processes for recording and evaluation.")
 def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, flow_samples, rotation_weight, goal_weight, perception_steps, perception_resets,
-         perception_rollout, perception_rollout_share, perception_path, model_specs, episodes, full_episodes,
+         perception_rollout, perception_rollout_share, perception_grasp, perception_keep, perception_path, model_specs, episodes, full_episodes,
          approach_execute_steps, seed_set, noise_scales, threads, workers):
     demos, corpus = pair(demos, "--demos"), pair(corpus, "--corpus")
     perception_resets = pair(perception_resets, "--perception-resets")
@@ -111,12 +118,15 @@ def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, flow_sa
         model[key] = yaml.safe_load(value)
     use_corpus = sum(corpus) > 0
     try:  # the whole training config is checked before anything is recorded
-        cfg = PretrainConfig(tasks=(task,), use_corpus=use_corpus, model=VLAConfig.from_dict(model), threads=threads,
-                             train=TrainConfig(steps=steps, lr=lr, flow_samples=flow_samples,
-                                               rotation_weight=rotation_weight, goal_weight=goal_weight, progress=False))
         perception = PerceptionConfig(steps=perception_steps, resets_critical=perception_resets[0],
                                       resets_full=perception_resets[1], rollout_steps=perception_rollout,
-                                      rollout_share=perception_rollout_share)
+                                      rollout_share=perception_rollout_share, grasp_views=perception_grasp)
+        # the perception stage itself runs apart (its checkpoint is reused); the training keeps the views
+        keep = PerceptionConfig(**{**perception.__dict__, "steps": 0, "keep_batch": perception_keep})
+        cfg = PretrainConfig(tasks=(task,), use_corpus=use_corpus, model=VLAConfig.from_dict(model), threads=threads,
+                             perception=keep,
+                             train=TrainConfig(steps=steps, lr=lr, flow_samples=flow_samples,
+                                               rotation_weight=rotation_weight, goal_weight=goal_weight, progress=False))
     except (TypeError, ValueError) as e:
         raise click.BadParameter(str(e), param_hint="--model / training options") from None
     out = Path(out)
@@ -154,7 +164,8 @@ def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, flow_sa
                           "flow_samples": flow_samples, "rotation_weight": rotation_weight, "goal_weight": goal_weight,
                           "perception": str(perception_path) if perception_path else None,
                           "perception_steps": perception_steps, "perception_resets": perception_resets,
-                          "perception_rollout": perception_rollout, "perception_rollout_share": perception_rollout_share}
+                          "perception_rollout": perception_rollout, "perception_rollout_share": perception_rollout_share,
+                          "perception_grasp": perception_grasp, "perception_keep": perception_keep}
         (out / "train.json").write_text(json.dumps(report, indent=1))
     runs = [(setting, n, scale) for scale in scales for setting, n in (("critical", episodes), ("full", full_episodes)) if n > 0]
     for setting, n, scale in runs:

@@ -160,5 +160,9 @@ def test_pretrain_params_take_a_perception_section():
     cfg = from_dict(PretrainConfig, {"tasks": ["ethernet"], "perception": {"steps": 5, "resets_critical": 10}})
     assert cfg.perception.enabled and cfg.perception.resets_critical == 10
     assert not PretrainConfig().perception.enabled  # off by default: the default pipeline is unchanged
+    with pytest.raises(ValueError, match="keep_batch adds goal-loss batches"):
+        from_dict(PretrainConfig, {"perception": {"keep_batch": 4, "resets_critical": 10}})
+    with pytest.raises(ValueError, match="keep_batch > 0 needs views"):
+        PerceptionConfig(keep_batch=4, resets_critical=0)
     with pytest.raises(Exception, match="resets_criticl"):
         from_dict(PretrainConfig, {"perception": {"resets_criticl": 10}})

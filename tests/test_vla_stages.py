@@ -24,8 +24,9 @@ PARAMS = {
     "generate_demos": {"tasks": ["ethernet"], "seed": 0, "image_size": 32, "episodes_critical": 2,
                        "episodes_full": 0, "stats_episodes": 1},
     "pretrain_vla": {"tasks": ["ethernet"], "model": TINY_MODEL, "threads": 1,
-                     "train": {"steps": 4, "batch_size": 4, "log_every": 2, "progress": False},
-                     "perception": {"steps": 2, "resets_critical": 4, "batch_size": 4}},
+                     "train": {"steps": 4, "batch_size": 4, "log_every": 2, "progress": False, "goal_weight": 1.0},
+                     "perception": {"steps": 2, "resets_critical": 4, "grasp_views": 2, "batch_size": 4,
+                                    "keep_batch": 2}},
     "finetune_vla": {"rl_token": {"width": 32, "token_dim": 16, "n_heads": 2, "enc_layers": 1, "dec_layers": 1},
                      "train": {"steps": 3, "batch_size": 4, "log_every": 1, "progress": False},
                      "heldout_frac": 0.5, "diagnostics_samples": 8, "threads": 1},
@@ -62,7 +63,8 @@ def pipeline(tmp_path_factory):
 def test_pretrain_and_finetune_write_checkpoints_and_reports(pipeline):
     tmp, _ = pipeline
     pre = json.loads((tmp / "rep" / "pretrain.json").read_text())
-    assert pre["perception_views"] == 4 and pre["perception_steps"] == 2  # perception pretraining ran first
+    # perception pretraining ran first (resets and grasp views), and its views stayed in the goal loss
+    assert pre["perception_views"] == 6 and pre["perception_steps"] == 2 and pre["perception_keep_batch"] == 2
     assert pre["steps"] == 4 and pre["frames"] > 0 and pre["vla_hash"] == load_vla(tmp / "vla" / "base.pt").checkpoint_hash
     assert (tmp / "rep" / "pretrain_loss.csv").read_text().startswith("step,")
     m = json.loads((tmp / "rep" / "ethernet" / "metrics.json").read_text())

@@ -65,6 +65,11 @@ class PerceptionConfig:
     rollout_share: float = 0.5  # the share of views taken along the approach when rollout_steps > 0
     grasp_views: int = 0  # views per task just before a grasp, the hand moved sideways off the part
     grasp_offset: float = 0.015  # m: the largest sideways move of the hand in grasp views, along x and y
+    # views per step of the VLA's own training that keep the goal loss on these views while it
+    # learns to act (`rlt.vla.train.pretrain(goal_batches=)`): the demos' goal labels hardly vary
+    # where only these views do (at the grasp), so the action training can forget the reading.
+    # 0 = off; needs the goal loss on (train.goal_weight > 0)
+    keep_batch: int = 0
     steps: int = 0  # optimizer steps on the goal loss; 0 = no perception pretraining
     batch_size: int = 64
     lr: float = 1e-3  # peak AdamW lr (linear warmup, cosine to min_lr_ratio * lr)
@@ -74,12 +79,13 @@ class PerceptionConfig:
     seed: int = 0  # seeds the views' stream and the data order
 
     def __post_init__(self):
-        for name in ("resets_critical", "resets_full", "rollout_steps", "grasp_views", "steps"):
+        for name in ("resets_critical", "resets_full", "rollout_steps", "grasp_views", "keep_batch", "steps"):
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
                 raise ValueError(f"PerceptionConfig.{name} must be an int >= 0, got {v!r}")
-        if self.steps > 0 and self.resets_critical + self.resets_full + self.grasp_views == 0:
-            raise ValueError("PerceptionConfig: steps > 0 needs views (resets_critical + resets_full + grasp_views > 0)")
+        if (self.steps > 0 or self.keep_batch > 0) and self.resets_critical + self.resets_full + self.grasp_views == 0:
+            raise ValueError("PerceptionConfig: steps > 0 or keep_batch > 0 needs views "
+                             "(resets_critical + resets_full + grasp_views > 0)")
         if not 0.0 < self.grasp_offset <= 0.05:
             raise ValueError(f"PerceptionConfig.grasp_offset must be in (0, 0.05] m, got {self.grasp_offset!r}")
         if not 0.0 <= self.rollout_share <= 1.0:

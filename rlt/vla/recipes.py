@@ -24,7 +24,7 @@ from rlt.vla.checkpoint import save_vla
 from rlt.vla.dataset import ChunkDataset
 from rlt.vla.demos import load_training_episodes
 from rlt.vla.model import VLA, VLAConfig
-from rlt.vla.perception import PerceptionConfig, collect_views, load_perception, train_perception
+from rlt.vla.perception import PerceptionConfig, collect_views, load_perception, train_perception, view_batches
 from rlt.vla.train import TrainConfig, pretrain
 
 TASK_NAMES = ("ethernet", "charger", "screw", "zip_tie")
@@ -49,6 +49,9 @@ class PretrainConfig:
             raise ValueError(f"tasks: unknown or empty {list(self.tasks)}; known: {list(TASK_NAMES)}")
         if self.threads < 1:
             raise ValueError(f"threads must be >= 1, got {self.threads}")
+        if self.perception.keep_batch and not self.train.goal_weight > 0:
+            raise ValueError("perception.keep_batch adds goal-loss batches: train.goal_weight must be > 0, "
+                             f"got {self.train.goal_weight!r}")
         if self.model.goal_conditioning and not self.train.goal_weight > 0:  # pretrain() refuses it too, later
             raise ValueError("model.goal_conditioning needs the goal head trained: train.goal_weight must be > 0, "
                              f"got {self.train.goal_weight!r}")
@@ -63,8 +66,10 @@ def run_pretrain(cfg: PretrainConfig, demo_root: Path | str, out_path: Path | st
                  corpus_root: Path | str | None = None, perception_path: Path | str | None = None) -> tuple[dict, dict]:
     """Pretrain one generalist VLA on all `cfg.tasks` demos (and corpus, from `corpus_root`, if
     `cfg.use_corpus`); returns (report, history). With `cfg.perception` enabled its backbone and goal
-    head are first perception-pretrained on the tasks' reset views; `perception_path` starts from
-    such weights made elsewhere instead (rlt.vla.perception.run_perception)."""
+    head are first perception-pretrained on the tasks' views; `perception_path` starts from
+    such weights made elsewhere instead (rlt.vla.perception.run_perception). With
+    `cfg.perception.keep_batch` the views (rendered here if the perception ran elsewhere) stay in
+    the goal loss of the VLA's training."""
     if cfg.use_corpus and corpus_root is None:
         raise ValueError("use_corpus is set but no corpus_root was given")
     torch.set_num_threads(cfg.threads)
@@ -79,15 +84,17 @@ def run_pretrain(cfg: PretrainConfig, demo_root: Path | str, out_path: Path | st
     if perception_path is not None:
         load_perception(vla, perception_path)
     t_load = time.perf_counter() - t0
-    perception = {}
-    if cfg.perception.enabled and perception_path is None:
+    perception, views = {}, None
+    if cfg.perception.enabled and perception_path is None or cfg.perception.keep_batch:
         t1 = time.perf_counter()
         views = collect_views(cfg.tasks, cfg.perception, cfg.model.image_size)
-        p_hist = train_perception(vla, views, cfg.perception, progress=cfg.train.progress)
-        perception = {"perception_views": sum(len(v["goal"]) for v in views), "perception_steps": cfg.perception.steps,
-                      "perception_goal_loss_final": p_hist["goal_loss"][-1],
-                      "perception_seconds": round(time.perf_counter() - t1, 1)}
-    history = pretrain(vla, dataset, cfg.train)
+        perception = {"perception_views": sum(len(v["goal"]) for v in views), "perception_keep_batch": cfg.perception.keep_batch}
+        if cfg.perception.enabled and perception_path is None:
+            p_hist = train_perception(vla, views, cfg.perception, progress=cfg.train.progress)
+            perception.update(perception_steps=cfg.perception.steps, perception_goal_loss_final=p_hist["goal_loss"][-1])
+        perception["perception_seconds"] = round(time.perf_counter() - t1, 1)
+    keep = view_batches(vla, views, cfg.perception.keep_batch, cfg.perception.seed) if cfg.perception.keep_batch else None
+    history = pretrain(vla, dataset, cfg.train, goal_batches=keep)
     h = save_vla(vla, out_path, meta={"stage": "pretrain_vla", "tasks": list(cfg.tasks), "corpus": cfg.use_corpus,
                                       "perception": str(perception_path) if perception_path is not None else None})
     report = {"vla_hash": h, "tasks": list(cfg.tasks), "episodes": len(episodes), "demo_episodes": n_demo,
