@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import os
+import sys
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -32,8 +33,11 @@ def require_task(task: str):
 
 
 def load_benchmark(name: str):
-    """benchmarks/<name>.py as a module (the scripts are not a package)."""
+    """benchmarks/<name>.py as a module (the scripts are not a package). benchmarks/ goes on the
+    path, as when a script runs, so one benchmark can import another."""
     path = Path(__file__).resolve().parents[1] / "benchmarks" / f"{name}.py"
+    if str(path.parent) not in sys.path:
+        sys.path.insert(0, str(path.parent))
     spec = importlib.util.spec_from_file_location(name, path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)

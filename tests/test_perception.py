@@ -9,7 +9,7 @@ import torch
 from rlt.data.collect import episode_seeds
 from rlt.vla.model import VLA, VLAConfig
 from rlt.envs.registry import make_env
-from rlt.vla.perception import (NEAR, PerceptionConfig, goal_errors, grasp_views, load_perception, render_grasp_views,
+from rlt.vla.perception import (NEAR, PerceptionConfig, goal_errors, goal_reading, grasp_views, load_perception, render_grasp_views,
                                 render_views, run_perception, train_perception, view_batches)
 from rlt.vla.train import TrainConfig, pretrain
 
@@ -166,3 +166,23 @@ def test_pretrain_params_take_a_perception_section():
         PerceptionConfig(keep_batch=4, resets_critical=0)
     with pytest.raises(Exception, match="resets_criticl"):
         from_dict(PretrainConfig, {"perception": {"resets_criticl": 10}})
+
+
+def test_goal_reading_reports_error_and_correlation_per_band(tmp_path):
+    from click.testing import CliRunner
+    from conftest import load_benchmark
+
+    from rlt.vla.checkpoint import save_vla
+
+    views = render_grasp_views("ethernet", 6, 32)
+    torch.manual_seed(0)
+    vla = VLA(VLAConfig(**TINY))
+    (band,) = goal_reading(vla, views, bins=((0.0, 0.05),)).values()
+    assert band["views"] == 6 and {"x_mm", "y_mm", "corr_x", "corr_y", "label_y_spread_mm"} <= set(band)
+    assert goal_reading(vla, views, bins=((0.2, 0.3),)) == {}  # no view that far: no band
+    save_vla(vla, tmp_path / "v.pt")
+    out = tmp_path / "r.jsonl"
+    result = CliRunner().invoke(load_benchmark("goal_reading").main,
+                                ["--vla", str(tmp_path / "v.pt"), "--grasp-views", "3", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert '"views": 3' in out.read_text()

@@ -51,7 +51,7 @@ from rlt.data.collect import episode_seeds
 from rlt.envs.base import CAMERAS
 from rlt.envs.registry import TASKS, make_env, make_teleop
 from rlt.utils import config_from_dict, set_seed
-from rlt.vla.model import VLA
+from rlt.vla.model import GOAL_CLIP, GOAL_SCALE, VLA
 from rlt.vla.train import HistoryLogger, TrainConfig, clip_grad, lr_factor, param_groups, sample_indices
 
 
@@ -289,6 +289,32 @@ def goal_errors(vla: VLA, views: dict[str, Any]) -> dict[str, float]:
     err = np.abs(goal_predictions(vla, views) - views["goal"])
     return {"x_mm": float(np.median(err[:, RIGHT_X]) * 1e3), "y_mm": float(np.median(err[:, RIGHT_Y]) * 1e3),
             "rz_deg": float(np.degrees(np.median(err[:, RIGHT_RZ])))}
+
+
+GOAL_BINS = ((0.0, 0.01), (0.01, 0.02), (0.02, 0.05))  # m: distance of the right hand from its goal
+
+
+def goal_reading(vla: VLA, views: dict[str, Any], bins=GOAL_BINS) -> dict[str, dict]:
+    """How well the goal head reads the right hand's sideways goal on `views`, per band of the
+    label's distance `bins` ((lo, hi) m; views whose label is beyond the goal clip, 5 cm on an
+    axis, are left out): views, median |error| x / y (mm), corr(prediction, label) x / y and the
+    labels' y spread (mm). Correlation, not error alone, says whether the head reads the offset:
+    a head that predicts a constant has a small error where the labels hardly vary."""
+    g, p = views["goal"], goal_predictions(vla, views)
+    d = np.linalg.norm(g[:, RIGHT_X:RIGHT_X + 3], axis=1)
+    inside = np.all(np.abs(g[:, RIGHT_X:RIGHT_X + 3]) < GOAL_CLIP / GOAL_SCALE[0], axis=1)
+    out = {}
+    for lo, hi in bins:
+        k = inside & (d >= lo) & (d < hi)
+        if k.sum() < 3:
+            continue
+        row = {"views": int(k.sum())}
+        for name, j in (("x", RIGHT_X), ("y", RIGHT_Y)):
+            row[f"{name}_mm"] = round(1e3 * float(np.median(np.abs(p[k, j] - g[k, j]))), 1)
+            row[f"corr_{name}"] = round(float(np.corrcoef(p[k, j], g[k, j])[0, 1]), 2)
+        row["label_y_spread_mm"] = round(1e3 * float(g[k, RIGHT_Y].std()), 1)
+        out[f"{lo * 1e3:.0f}-{hi * 1e3:.0f} mm"] = row
+    return out
 
 
 def run_perception(cfg: PerceptionConfig, model, tasks, out_path, held_out: int = 200, progress: bool = False) -> dict:

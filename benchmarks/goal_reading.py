@@ -1,0 +1,65 @@
+"""Does a VLA's goal head read the hand-part offset where the grasp is decided? On grasp views and on
+the VLA's own rollout states.
+
+    python benchmarks/goal_reading.py --vla PATH [--vla PATH ...] [--task ethernet]
+        [--grasp-views 300] [--learner DIR] [--out FILE.jsonl]
+
+For each checkpoint (a VLA or a perception checkpoint), `rlt.vla.perception.goal_reading` on
+- `--grasp-views` grasp views (`rlt.vla.perception.render_grasp_views`: the operator stopped over the
+  part 15-50 mm above it, the hand moved sideways by up to 15 mm) on seed stream 1, which no
+  training here uses (training views use stream 0);
+- with `--learner`, a dataset that `benchmarks/vla_relabel.py --mode relabel --operator-share 0`
+  recorded (its `OUT/data/<task>`): the learner's own full-task frames before the handoff, labelled
+  by the operator (`vla_relabel.learner_views`), in bands of distance from the goal.
+Proprio is held at its mean, as perception pretraining trains the head (the cameras alone). One JSON
+line per checkpoint is printed (and appended to `--out`).
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+from pathlib import Path
+
+import click
+import torch
+
+from rlt.envs.registry import TASKS
+from rlt.vla.checkpoint import load_vla
+from rlt.vla.perception import goal_reading, render_grasp_views
+from vla_relabel import learner_views  # benchmarks/ is on the path when run as a script
+
+
+@click.command()
+@click.option("--vla", "paths", multiple=True, required=True, type=click.Path(exists=True, dir_okay=False))
+@click.option("--task", default="ethernet", show_default=True, type=click.Choice(sorted(TASKS)))
+@click.option("--grasp-views", default=300, show_default=True, type=click.IntRange(min=0))
+@click.option("--learner", default=None, type=click.Path(exists=True, file_okay=False),
+              help="The learner's relabelled frames: vla_relabel.py --mode relabel's OUT/data/<task>.")
+@click.option("--out", default=None, type=click.Path(dir_okay=False), help="Append the results here (JSON lines).")
+def main(paths, task, grasp_views, learner, out):
+    torch.set_num_threads(1)
+    vlas = {p: load_vla(p, device="cpu") for p in paths}  # before any rendering: a bad checkpoint fails first
+    sizes = {v.config.image_size for v in vlas.values()}
+    if len(sizes) > 1:
+        raise click.BadParameter(f"the checkpoints' image sizes differ: {sorted(sizes)}", param_hint="--vla")
+    (size,) = sizes
+    module, env_class, _ = TASKS[task]
+    instruction = getattr(importlib.import_module(module), env_class).instruction
+    grasp = render_grasp_views(task, grasp_views, size, seed=1) if grasp_views else None
+    own = learner_views(Path(learner), instruction) if learner else None
+    if own is not None and own["images"].shape[-2] != size:
+        raise click.BadParameter(f"{learner}: frames of {own['images'].shape[-2]} px, the VLA takes {size}",
+                                 param_hint="--learner")
+    for path, vla in vlas.items():
+        row = {"vla": path, "task": task,
+               "grasp_views": goal_reading(vla, grasp, bins=((0.0, 0.05),)) if grasp else None,
+               "learner": {"dir": learner, **goal_reading(vla, own)} if own is not None else None}
+        print(json.dumps(row), flush=True)
+        if out:
+            with open(out, "a") as f:
+                f.write(json.dumps(row) + "\n")
+
+
+if __name__ == "__main__":
+    main()
