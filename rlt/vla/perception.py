@@ -32,7 +32,9 @@ free:
   mean (a zero normalized token), so the geometry can only come from the cameras. No actions, no
   flow loss; the action expert is untouched.
 
-The VLA's pretraining (`rlt.vla.train.pretrain`) then starts from these weights. Nothing here sees
+The VLA's pretraining (`rlt.vla.train.pretrain`) then starts from these weights; with `keep_batch`
+the views also stay in its goal loss (`view_batches`), so learning to act does not wash out what only
+they teach. Nothing here sees
 an action, a demonstration or an evaluation seed.
 """
 

@@ -85,7 +85,7 @@ def run_pretrain(cfg: PretrainConfig, demo_root: Path | str, out_path: Path | st
         load_perception(vla, perception_path)
     t_load = time.perf_counter() - t0
     perception, views = {}, None
-    if cfg.perception.enabled and perception_path is None or cfg.perception.keep_batch:
+    if (cfg.perception.enabled and perception_path is None) or cfg.perception.keep_batch:
         t1 = time.perf_counter()
         views = collect_views(cfg.tasks, cfg.perception, cfg.model.image_size)
         perception = {"perception_views": sum(len(v["goal"]) for v in views), "perception_keep_batch": cfg.perception.keep_batch}
