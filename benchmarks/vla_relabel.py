@@ -3,7 +3,7 @@
     python benchmarks/vla_relabel.py --src DIR --out DIR [--variant corrective|control]
         [--mode takeover|relabel] [--episodes 0,100] [--takeovers 3] [--operator-share 0.3]
         [--approach-execute-steps 5] [--steps 1500] [--lr 3e-4] [--eval 50,20] [--seed-set report]
-        [--workers 1]
+        [--keep-grasp 0 --keep-batch 16] [--train-seed 0] [--workers 1]
 
 The measurement behind issue 18's "corrective data" lever (docs/findings.md). `--src` is a
 `benchmarks/vla_single_task.py` output directory (its demos/, corpus/, vla.pt and train.json).
@@ -17,7 +17,9 @@ The measurement behind issue 18's "corrective data" lever (docs/findings.md). `-
    approach views.
 3. The source VLA is fine-tuned for `--steps` on demos + corpus (+ the corrective episodes for
    `--variant corrective`; `control` is the same fine-tune without them, so extra training alone
-   is measured apart), normalization kept; then evaluated as eval_base (critical, full) on
+   is measured apart), normalization kept; with `--keep-grasp N` each step also adds the goal loss on
+   `--keep-batch` of N grasp views (the hand moved off the plug just before the grasp;
+   `rlt.vla.perception.render_grasp_views`, `PerceptionConfig.keep_batch`); then evaluated as eval_base (critical, full) on
    `--seed-set` seeds, re-planning every `--approach-execute-steps` before the handoff, C = 10 after.
 Each evaluation appends a line to `--out`/results.jsonl.
 """
@@ -40,7 +42,7 @@ from rlt.eval.vla_eval import evaluate_vla
 from rlt.vla.checkpoint import load_vla, save_vla
 from rlt.vla.dataset import ChunkDataset
 from rlt.vla.demos import load_training_episodes
-from rlt.vla.perception import goal_errors, render_views
+from rlt.vla.perception import goal_errors, render_grasp_views, render_views, view_batches
 from rlt.vla.train import TrainConfig, pretrain
 from vla_single_task import pair  # benchmarks/ is on the path when run as a script
 
@@ -87,10 +89,15 @@ def learner_views(root: Path, instruction: str) -> dict:
 @click.option("--lr", default=3e-4, show_default=True)
 @click.option("--eval", "eval_counts", default="50,20", show_default=True, help="Evaluation episodes: critical,full.")
 @click.option("--seed-set", default="report", show_default=True, type=click.Choice(["report", "tuning"]))
+@click.option("--keep-grasp", default=0, show_default=True, type=click.IntRange(min=0),
+              help="Grasp views (rlt.vla.perception.render_grasp_views) kept in the fine-tune's goal loss; 0 = none.")
+@click.option("--keep-batch", default=16, show_default=True, type=click.IntRange(min=1),
+              help="With --keep-grasp: views per fine-tune step.")
+@click.option("--train-seed", default=0, show_default=True, help="Seeds the fine-tune (data order, noise, views).")
 @click.option("--threads", default=1, show_default=True)
 @click.option("--workers", default=1, show_default=True, help="Processes for the rollouts and evaluation.")
 def main(src, out, variant, mode, episodes, takeovers, operator_share, approach_execute_steps, steps, lr, eval_counts, seed_set,
-         threads, workers):
+         keep_grasp, keep_batch, train_seed, threads, workers):
     src, out = Path(src), Path(out)
     critical, full = pair(episodes, "--episodes")
     n_crit, n_full = pair(eval_counts, "--eval")
@@ -103,7 +110,10 @@ def main(src, out, variant, mode, episodes, takeovers, operator_share, approach_
                             approach_execute_steps=approach_execute_steps, image_stride=args["corpus_stride"],
                             workers=workers)
     train = TrainConfig(steps=steps, lr=lr, flow_samples=args["flow_samples"], rotation_weight=args["rotation_weight"],
-                        goal_weight=args["goal_weight"], progress=False)
+                        goal_weight=args["goal_weight"], seed=train_seed, progress=False)
+    if keep_grasp and not train.goal_weight > 0:
+        raise click.BadParameter(f"{src} was trained without the goal loss (goal_weight 0): nothing to keep",
+                                 param_hint="--keep-grasp")
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(threads)
     timings = {}
@@ -129,12 +139,19 @@ def main(src, out, variant, mode, episodes, takeovers, operator_share, approach_
     run_dir = out / variant
     if not (run_dir / "vla.pt").exists():
         t1 = time.perf_counter()
-        data = [ep for sub in ("demos", "corpus") for ep in load_training_episodes(src / sub / task)] + relabelled
-        history = pretrain(vla, ChunkDataset(data, chunk_size=vla.config.chunk_size), train, fit_normalization=False)
+        subs = ("demos", "corpus") if sum(args["corpus"]) else ("demos",)  # the source's own training data
+        data = [ep for sub in subs for ep in load_training_episodes(src / sub / task)] + relabelled
+        keep = None
+        if keep_grasp:  # the hand moved off the plug at the grasp: the offset the demos never vary
+            views = render_grasp_views(task, keep_grasp, vla.config.image_size, seed=0)
+            keep = view_batches(vla, [views], keep_batch, seed=train_seed)
+        history = pretrain(vla, ChunkDataset(data, chunk_size=vla.config.chunk_size), train, fit_normalization=False,
+                           goal_batches=keep)
         run_dir.mkdir(exist_ok=True)
         save_vla(vla, run_dir / "vla.pt", meta={"stage": "vla_relabel", "variant": variant, "src": str(src)})
         (run_dir / "train.json").write_text(json.dumps(
-            {"episodes": len(data), "relabelled": len(relabelled),
+            {"episodes": len(data), "relabelled": len(relabelled), "keep_grasp": keep_grasp, "keep_batch": keep_batch,
+             "train_seed": train_seed,
              "steps": steps, "lr": lr, "loss_final": history["loss"][-1],
              "train_s": round(time.perf_counter() - t1, 1)}, indent=1))
     for setting, n in (("critical", n_crit), ("full", n_full)):
@@ -146,6 +163,7 @@ def main(src, out, variant, mode, episodes, takeovers, operator_share, approach_
         ends = collections.Counter(r["outcome"] for r in rows)
         result = {"task": task, "src": str(src), "variant": variant, "mode": mode, "seeds": [critical, full],
                   "takeovers": takeovers, "operator_share": operator_share, "steps": steps, "lr": lr, "setting": setting,
+                  "keep_grasp": keep_grasp, "keep_batch": keep_batch, "train_seed": train_seed,
                   "seed_set": seed_set, "approach_execute_steps": approach_execute_steps,
                   "success": ends["success"], "episodes": n, "ends": dict(ends.most_common()),
                   "handed_over": sum(r["handed_over"] for r in rows),

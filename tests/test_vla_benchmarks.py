@@ -1,0 +1,38 @@
+"""benchmarks/vla_single_task.py and vla_relabel.py end to end on a tiny config: record, train (with
+grasp views kept in the goal loss), fine-tune from the result, evaluate."""
+
+from __future__ import annotations
+
+import json
+
+from click.testing import CliRunner
+from conftest import load_benchmark
+
+TINY = ["d_model=32", "n_layers=1", "n_heads=2", "expert_d_model=32", "expert_layers=1", "expert_heads=2",
+        "stem_channels=8", "num_flow_steps=2", "goal_conditioning=true"]
+
+
+def test_single_task_then_a_fine_tune_that_keeps_grasp_views(tmp_path):
+    single, relabel = load_benchmark("vla_single_task"), load_benchmark("vla_relabel")
+    src = tmp_path / "src"
+    args = ["--task", "ethernet", "--out", str(src), "--demos", "2,0", "--corpus", "0,0", "--image-size", "32",
+            "--steps", "2", "--goal-weight", "1", "--perception-resets", "0,0", "--perception-grasp", "2",
+            "--perception-keep", "2", "--episodes", "1"]
+    result = CliRunner().invoke(single.main, args + [a for m in TINY for a in ("--model", m)])
+    assert result.exit_code == 0, result.output
+    trained = json.loads((src / "train.json").read_text())
+    assert trained["perception_views"] == 2 and trained["perception_keep_batch"] == 2 and "perception_steps" not in trained
+    result = CliRunner().invoke(relabel.main, ["--src", str(src), "--out", str(tmp_path / "ft"), "--variant", "control",
+                                               "--steps", "2", "--keep-grasp", "2", "--keep-batch", "2", "--eval", "1,0"])
+    assert result.exit_code == 0, result.output
+    row = json.loads((tmp_path / "ft" / "results.jsonl").read_text().splitlines()[-1])
+    assert row["keep_grasp"] == 2 and row["variant"] == "control" and row["episodes"] == 1
+    # a source trained without the goal loss has no goal head to keep reading with
+    plain = tmp_path / "plain"
+    result = CliRunner().invoke(single.main, ["--task", "ethernet", "--out", str(plain), "--demos", "2,0", "--corpus", "0,0",
+                                              "--image-size", "32", "--steps", "1", "--episodes", "0"]
+                                + [a for m in TINY[:-1] for a in ("--model", m)])
+    assert result.exit_code == 0, result.output
+    bad = CliRunner().invoke(relabel.main, ["--src", str(plain), "--out", str(tmp_path / "x"), "--variant", "control",
+                                            "--keep-grasp", "2"])
+    assert bad.exit_code != 0 and "--keep-grasp" in bad.output
