@@ -11,7 +11,8 @@ For each checkpoint (a VLA or a perception checkpoint), `rlt.vla.perception.goal
 - with `--learner`, a dataset that `benchmarks/vla_relabel.py --mode relabel --operator-share 0`
   recorded (its `OUT/data/<task>`): the learner's own full-task frames before the handoff, labelled
   by the operator (`vla_relabel.learner_views`), in bands of distance from the goal.
-Proprio is held at its mean, as perception pretraining trains the head (the cameras alone). One JSON
+Each with proprio held at its mean, as perception pretraining trains the head (the cameras alone),
+and with the views' own proprio ("..._own_proprio"), as the VLA sees them when it acts. One JSON
 line per checkpoint is printed (and appended to `--out`).
 """
 
@@ -54,7 +55,9 @@ def main(paths, task, grasp_views, learner, out):
     for path, vla in vlas.items():
         row = {"vla": path, "task": task,
                "grasp_views": goal_reading(vla, grasp, bins=((0.0, 0.05),)) if grasp else None,
-               "learner": {"dir": learner, **goal_reading(vla, own)} if own is not None else None}
+               "grasp_views_own_proprio": goal_reading(vla, grasp, bins=((0.0, 0.05),), own_proprio=True) if grasp else None,
+               "learner": {"dir": learner, **goal_reading(vla, own)} if own is not None else None,
+               "learner_own_proprio": goal_reading(vla, own, own_proprio=True) if own is not None else None}
         print(json.dumps(row), flush=True)
         if out:
             with open(out, "a") as f:

@@ -60,9 +60,9 @@ def goal_error(vla, views: dict) -> dict:
 
 def learner_views(root: Path, instruction: str) -> dict:
     """The image frames of the full-task relabelled episodes at `root` before the handoff, as
-    perception views (images and the operator's goal offsets)."""
+    perception views (images, the operator's goal offsets and the frames' proprio)."""
     ds = load_dataset(root)
-    images, goals = [], []
+    images, goals, proprio = [], [], []
     for _, meta in ds.episodes.iterrows():
         if meta["setting"] != "full":
             continue
@@ -71,7 +71,9 @@ def learner_views(root: Path, instruction: str) -> dict:
         pre = (df["phase"].to_numpy()[frames] == "pre_critical")
         images.append(np.stack([decode_images(df, cam) for cam in CAMERAS], axis=1)[pre])
         goals.append(stack_vectors(df, "goal")[frames][pre])
-    return {"images": np.concatenate(images), "goal": np.concatenate(goals), "instruction": instruction}
+        proprio.append(stack_vectors(df, "proprio")[frames][pre])
+    return {"images": np.concatenate(images), "goal": np.concatenate(goals), "proprio": np.concatenate(proprio),
+            "instruction": instruction}
 
 
 @click.command()

@@ -180,6 +180,9 @@ def test_goal_reading_reports_error_and_correlation_per_band(tmp_path):
     (band,) = goal_reading(vla, views, bins=((0.0, 0.05),)).values()
     assert band["views"] == 6 and {"x_mm", "y_mm", "corr_x", "corr_y", "label_y_spread_mm"} <= set(band)
     assert goal_reading(vla, views, bins=((0.2, 0.3),)) == {}  # no view that far: no band
+    # the views carry the moved hand's proprio; read with it, the head answers differently
+    assert views["proprio"].shape == (6, vla.config.proprio_dim) and not np.allclose(views["proprio"][0], views["proprio"][1])
+    assert goal_reading(vla, views, bins=((0.0, 0.05),), own_proprio=True) != goal_reading(vla, views, bins=((0.0, 0.05),))
     save_vla(vla, tmp_path / "v.pt")
     out = tmp_path / "r.jsonl"
     result = CliRunner().invoke(load_benchmark("goal_reading").main,

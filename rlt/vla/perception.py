@@ -112,7 +112,7 @@ class PerceptionConfig:
 def render_views(task: str, setting: str, n: int, image_size: int, seed: int = 0,
                  rollout_steps: int = 0, rollout_share: float = PerceptionConfig.rollout_share) -> dict[str, Any]:
     """`n` views of `task` in `setting`: {"images" uint8 (n, 3, S, S, 3), "goal" float32 (n, 12),
-    "instruction" str}, each at its reset or, with `rollout_steps`, with probability
+    "proprio" float32 (n, P), "instruction" str}, each at its reset or, with `rollout_steps`, with probability
     `rollout_share` a uniformly drawn 1 to `rollout_steps` operator steps after it (fewer where the
     episode ends first). Deterministic given the arguments."""
     if task not in TASKS:
@@ -120,6 +120,7 @@ def render_views(task: str, setting: str, n: int, image_size: int, seed: int = 0
     env = make_env(task, setting, image_size=image_size, render=False)  # render only the view itself
     images = np.empty((n, len(CAMERAS), image_size, image_size, 3), np.uint8)
     goals = np.empty((n, 12), np.float32)
+    proprio = np.empty((n, env.observation_space["proprio"].shape[0]), np.float32)
     try:
         for i, (env_seed, teleop_seed) in enumerate(episode_seeds(seed, task, setting, "perception", n)):
             obs, _ = env.reset(seed=env_seed)
@@ -132,12 +133,13 @@ def render_views(task: str, setting: str, n: int, image_size: int, seed: int = 0
                     break
             teleop.act(obs)  # its command here is the goal it servoes to
             goals[i] = teleop.goal_offsets()
+            proprio[i] = env.proprio()
             frames = env.render_cameras()
             images[i] = np.stack([frames[c] for c in CAMERAS])
         instruction = env.instruction
     finally:
         env.close()
-    return {"images": images, "goal": goals, "instruction": instruction}
+    return {"images": images, "goal": goals, "proprio": proprio, "instruction": instruction}
 
 
 NEAR = 0.012  # m: sideways distance of the hand's grasp site from the part's that counts as "over it"
@@ -167,7 +169,7 @@ def grasp_views(env, seeds, n: int, max_offset: float = PerceptionConfig.grasp_o
     are the label. Raises if `seeds` run out first."""
     if move not in ("hand", "part"):
         raise ValueError(f"move must be 'hand' or 'part', got {move!r}")
-    images, goals = [], []
+    images, goals, proprio = [], [], []
     for env_seed, teleop_seed in seeds:
         if len(goals) == n:
             break
@@ -187,9 +189,11 @@ def grasp_views(env, seeds, n: int, max_offset: float = PerceptionConfig.grasp_o
         frame = env.render_cameras()
         images.append(np.stack([frame[c] for c in CAMERAS]))
         goals.append(tel.goal_offsets())
+        proprio.append(env.proprio())
     if len(goals) < n:
         raise RuntimeError(f"grasp_views: the operator got over the part in only {len(goals)} of the seeds, {n} asked")
-    return {"images": np.stack(images), "goal": np.stack(goals).astype(np.float32), "instruction": env.instruction}
+    return {"images": np.stack(images), "goal": np.stack(goals).astype(np.float32),
+            "proprio": np.stack(proprio).astype(np.float32), "instruction": env.instruction}
 
 
 def render_grasp_views(task: str, n: int, image_size: int, seed: int = 0,
@@ -215,11 +219,14 @@ def collect_views(tasks, cfg: PerceptionConfig, image_size: int) -> list[dict[st
     return views
 
 
-def _batch(vla: VLA, views: list[dict[str, Any]], picks) -> dict[str, Any]:
+def _batch(vla: VLA, views: list[dict[str, Any]], picks, own_proprio: bool = False) -> dict[str, Any]:
     """The VLA batch of views `picks` ((view, index) pairs), proprio at the VLA's mean: normalized,
-    exactly zero, so only the cameras (and the instruction) say anything."""
+    exactly zero, so only the cameras (and the instruction) say anything; with `own_proprio` the
+    views' own (their "proprio"), as the VLA sees it when it acts."""
+    proprio = (torch.from_numpy(np.stack([views[v]["proprio"][i] for v, i in picks])).float() if own_proprio
+               else vla.proprio_mean.expand(len(picks), -1).clone())
     return {"images": torch.from_numpy(np.stack([views[v]["images"][i] for v, i in picks])),
-            "proprio": vla.proprio_mean.expand(len(picks), -1).clone(),
+            "proprio": proprio,
             "instruction": [views[v]["instruction"] for v, _ in picks],
             "goal": torch.from_numpy(np.stack([views[v]["goal"][i] for v, i in picks])),
             "goal_mask": torch.ones(len(picks), dtype=torch.bool)}
@@ -269,14 +276,14 @@ def view_batches(vla: VLA, views: list[dict[str, Any]], batch_size: int, seed: i
 
 
 @torch.no_grad()
-def goal_predictions(vla: VLA, views: dict[str, Any]) -> np.ndarray:
+def goal_predictions(vla: VLA, views: dict[str, Any], own_proprio: bool = False) -> np.ndarray:
     """The goal head's (n, 12) predictions on `views` (one task and setting), in the labels' units,
-    with proprio held at the mean (as trained here)."""
+    with proprio held at the mean (as trained here) or, `own_proprio`, the views' own."""
     was = vla.training
     vla.eval()
     preds = []
     for s in range(0, len(views["goal"]), 128):
-        batch = _batch(vla, [views], [(0, i) for i in range(s, min(s + 128, len(views["goal"])))])
+        batch = _batch(vla, [views], [(0, i) for i in range(s, min(s + 128, len(views["goal"])))], own_proprio)
         z = vla.embed(batch)
         preds.append(vla.predict_goal(z, vla._valid(batch)) / vla.goal_scale)
     vla.train(was)
@@ -296,13 +303,14 @@ def goal_errors(vla: VLA, views: dict[str, Any]) -> dict[str, float]:
 GOAL_BINS = ((0.0, 0.01), (0.01, 0.02), (0.02, 0.05))  # m: distance of the right hand from its goal
 
 
-def goal_reading(vla: VLA, views: dict[str, Any], bins=GOAL_BINS) -> dict[str, dict]:
+def goal_reading(vla: VLA, views: dict[str, Any], bins=GOAL_BINS, own_proprio: bool = False) -> dict[str, dict]:
     """How well the goal head reads the right hand's sideways goal on `views`, per band of the
     label's distance `bins` ((lo, hi) m; views whose label is beyond the goal clip, 5 cm on an
     axis, are left out): views, median |error| x / y (mm), corr(prediction, label) x / y and the
     labels' y spread (mm). Correlation, not error alone, says whether the head reads the offset:
-    a head that predicts a constant has a small error where the labels hardly vary."""
-    g, p = views["goal"], goal_predictions(vla, views)
+    a head that predicts a constant has a small error where the labels hardly vary. Proprio at the
+    mean, or with `own_proprio` the views' own (what a VLA that acts sees)."""
+    g, p = views["goal"], goal_predictions(vla, views, own_proprio)
     d = np.linalg.norm(g[:, RIGHT_X:RIGHT_X + 3], axis=1)
     inside = np.all(np.abs(g[:, RIGHT_X:RIGHT_X + 3]) < GOAL_CLIP / GOAL_SCALE[0], axis=1)
     out = {}
