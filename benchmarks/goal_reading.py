@@ -18,14 +18,13 @@ line per checkpoint is printed (and appended to `--out`).
 
 from __future__ import annotations
 
-import importlib
 import json
 from pathlib import Path
 
 import click
 import torch
 
-from rlt.envs.registry import TASKS
+from rlt.envs.registry import TASKS, env_class
 from rlt.vla.checkpoint import load_vla
 from rlt.vla.perception import goal_reading, render_grasp_views
 from vla_relabel import learner_views  # benchmarks/ is on the path when run as a script
@@ -45,8 +44,7 @@ def main(paths, task, grasp_views, learner, out):
     if len(sizes) > 1:
         raise click.BadParameter(f"the checkpoints' image sizes differ: {sorted(sizes)}", param_hint="--vla")
     (size,) = sizes
-    module, env_class, _ = TASKS[task]
-    instruction = getattr(importlib.import_module(module), env_class).instruction
+    instruction = env_class(task).instruction
     grasp = render_grasp_views(task, grasp_views, size, seed=1) if grasp_views else None
     own = learner_views(Path(learner), instruction) if learner else None
     if own is not None and own["images"].shape[-2] != size:

@@ -42,16 +42,13 @@ from rlt.eval.vla_eval import evaluate_vla
 from rlt.vla.checkpoint import load_vla, save_vla
 from rlt.vla.dataset import ChunkDataset
 from rlt.vla.demos import load_training_episodes
-from rlt.vla.perception import goal_errors, render_grasp_views, render_views, view_batches
+from rlt.vla.perception import goal_errors, inside_clip, render_grasp_views, render_views, view_batches
 from rlt.vla.train import TrainConfig, pretrain
 from vla_single_task import pair  # benchmarks/ is on the path when run as a script
 
-CLIP = 0.05  # m: the goal head's labels are clipped here (rlt.vla.perception); compare inside it
-
-
 def goal_error(vla, views: dict) -> dict:
     """Median |error| (mm) of the right hand's goal x / y on `views` whose label is inside the clip."""
-    inside = np.all(np.abs(views["goal"][:, 6:9]) < CLIP, axis=1)
+    inside = inside_clip(views["goal"])
     if not inside.any():
         return {"views": 0}
     err = goal_errors(vla, {**views, "images": views["images"][inside], "goal": views["goal"][inside]})

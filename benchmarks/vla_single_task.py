@@ -43,7 +43,7 @@ from rlt.data.corpus import CorpusConfig, generate_corpus
 from rlt.envs.registry import TASKS
 from rlt.eval.vla_eval import evaluate_vla
 from rlt.vla.model import VLAConfig
-from rlt.vla.perception import PerceptionConfig, run_perception
+from rlt.vla.perception import PerceptionConfig, collect_views, run_perception
 from rlt.vla.recipes import PretrainConfig, run_pretrain
 from rlt.vla.train import TrainConfig
 
@@ -145,12 +145,15 @@ def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, flow_sa
                                            episodes_full=corpus[1], dart=DartConfig(noise_std=0.0), image_stride=corpus_stride,
                                            workers=workers), out / "corpus" / task)
     timings["corpus_s"] = round(time.perf_counter() - t0 - timings["demos_s"], 1)
+    views = None  # rendered once for the perception stage and the training that keeps them
     if perception.enabled and trained is None:
         perception_path = out / "perception.pt"
         if not perception_path.exists():
             t_p = time.perf_counter()
             torch.set_num_threads(threads)
-            rep = run_perception(perception, cfg.model, (task,), perception_path)
+            if perception_keep:
+                views = collect_views((task,), perception, image_size)
+            rep = run_perception(perception, cfg.model, (task,), perception_path, views=views)
             (out / "perception.json").write_text(json.dumps(rep, indent=1))
             timings["perception_s"] = round(time.perf_counter() - t_p, 1)
     t1 = time.perf_counter()
@@ -158,7 +161,7 @@ def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, flow_sa
         report = trained
     else:
         report, _ = run_pretrain(cfg, out / "demos", out / "vla.pt", corpus_root=out / "corpus",
-                                 perception_path=perception_path)
+                                 perception_path=perception_path, views=views)
         report["train_s"] = round(time.perf_counter() - t1, 1)
         report["args"] = {"demos": demos, "corpus": corpus, "corpus_stride": corpus_stride, "model": model, "steps": steps, "lr": lr,
                           "flow_samples": flow_samples, "rotation_weight": rotation_weight, "goal_weight": goal_weight,

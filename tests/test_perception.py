@@ -9,7 +9,7 @@ import torch
 from rlt.data.collect import episode_seeds
 from rlt.vla.model import VLA, VLAConfig
 from rlt.envs.registry import make_env
-from rlt.vla.perception import (NEAR, PerceptionConfig, goal_errors, goal_reading, grasp_views, load_perception, render_grasp_views,
+from rlt.vla.perception import (GRASP_HEIGHTS, NEAR, PerceptionConfig, goal_errors, goal_reading, grasp_views, load_perception, render_grasp_views,
                                 render_views, run_perception, train_perception, view_batches)
 from rlt.vla.train import TrainConfig, pretrain
 
@@ -55,7 +55,7 @@ def test_grasp_views_move_the_hand_or_the_part_off_the_grasp_and_the_label_follo
     d = env.site_pos("right_grasp") - env.site_pos("plug_grasp")
     env.close()
     assert hand["images"].shape == (2, 3, 32, 32, 3) and hand["goal"].shape == (2, 12)
-    assert abs(still["goal"][:, 6:8]).max() < NEAR + 0.01 and np.hypot(*d[:2]) < 0.015 + NEAR
+    assert np.hypot(*d[:2]) < NEAR and d[2] < GRASP_HEIGHTS[1]  # the last "still" view: where it stopped
     # the same shift of the hand or of the part moves the operator's sideways goal by -s or +s
     shift = (part["goal"][:, 6:8] - hand["goal"][:, 6:8]) / 2
     assert np.abs(shift).max() > 0.002
@@ -67,8 +67,10 @@ def test_grasp_views_move_the_hand_or_the_part_off_the_grasp_and_the_label_follo
     own = {s for s, _ in episode_seeds(0, "ethernet", "full", "grasp_views", 50)}
     for purpose in ("stats", "demos", "corpus", "perception", "relabel"):
         assert not own & {s for s, _ in episode_seeds(0, "ethernet", "full", purpose, 50)}
+    env = make_env("ethernet", "full", image_size=32, render=False)
     with pytest.raises(RuntimeError, match="only 0"):
-        grasp_views(make_env("ethernet", "full", image_size=32, render=False), [], 1)
+        grasp_views(env, [], 1)
+    env.close()
 
 
 def test_view_batches_add_their_goal_loss_to_the_vla_training(tmp_path):

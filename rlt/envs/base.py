@@ -446,14 +446,18 @@ class BimanualEnv(gym.Env):
         self.data.mocap_pos[mid] = pos
         self.data.mocap_quat[mid] = quat
 
-    def shift_hand(self, side: str, offset) -> None:
-        """Move a hand and its drive target by `offset` (world frame, m) without stepping, so
-        nothing pulls it back: a view of the hand off its path (perception views); call
-        mujoco.mj_forward before reading or rendering."""
+    def shift_body(self, body: str, offset) -> None:
+        """Move a free body by `offset` (world frame, m; its first len(offset) axes) without
+        stepping (perception views); call mujoco.mj_forward before reading or rendering."""
         offset = np.asarray(offset, dtype=float)
-        adr = self.model.jnt_qposadr[self.model.joint(f"{side}_hand_free").id]
+        adr = self.model.jnt_qposadr[self.model.body_jntadr[self.model.body(body).id]]
         self.data.qpos[adr : adr + len(offset)] += offset
-        self._target_pos[scene.HAND_SIDES.index(side), : len(offset)] += offset
+
+    def shift_hand(self, side: str, offset) -> None:
+        """`shift_body` for a hand, its drive target moved with it, so nothing pulls it back: a view
+        of the hand off its path."""
+        self.shift_body(f"{side}_hand", offset)
+        self._target_pos[scene.HAND_SIDES.index(side), : len(offset)] += np.asarray(offset, dtype=float)
 
     def set_free_body_pose(self, body: str, pos, quat=(1.0, 0.0, 0.0, 0.0)) -> None:
         bid = self.model.body(body).id

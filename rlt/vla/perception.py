@@ -183,7 +183,7 @@ def grasp_views(env, seeds, n: int, max_offset: float = PerceptionConfig.grasp_o
         if move == "hand":
             env.shift_hand(part.side, shift)
         else:
-            env.data.qpos[env.model.jnt_qposadr[env.model.body_jntadr[env.model.body(part.body).id]] + np.arange(2)] += shift
+            env.shift_body(part.body, shift)
         mujoco.mj_forward(env.model, env.data)
         tel.act()  # its command for the moved state is the goal it would servo to
         frame = env.render_cameras()
@@ -232,6 +232,11 @@ def _batch(vla: VLA, views: list[dict[str, Any]], picks, own_proprio: bool = Fal
             "goal_mask": torch.ones(len(picks), dtype=torch.bool)}
 
 
+def _index(views: list[dict[str, Any]]) -> list[tuple[int, int]]:
+    """Every (view set, view) pair of `views`: what the samplers draw from."""
+    return [(v, i) for v, view in enumerate(views) for i in range(len(view["goal"]))]
+
+
 def train_perception(vla: VLA, views: list[dict[str, Any]], cfg: PerceptionConfig, progress: bool = False) -> dict[str, list]:
     """Train `vla`'s backbone and goal head on the goal loss over `views`, proprio held at the VLA's
     mean (the cameras must carry the geometry). Returns history {"step", "lr", "goal_loss"}."""
@@ -247,7 +252,7 @@ def train_perception(vla: VLA, views: list[dict[str, Any]], cfg: PerceptionConfi
     # proprio's projection only ever sees a zero input here: leave it out (AdamW would still decay it)
     opt = torch.optim.AdamW(param_groups(modules, cfg.lr, cfg.weight_decay, exclude=vla.backbone.proprio_proj.parameters()),
                             lr=cfg.lr)
-    index = [(v, i) for v, view in enumerate(views) for i in range(len(view["goal"]))]
+    index = _index(views)
     log = HistoryLogger(loop, ("goal_loss",))
     bar = tqdm(range(cfg.steps), desc="perception", disable=not progress)
     vla.train()
@@ -269,7 +274,7 @@ def view_batches(vla: VLA, views: list[dict[str, Any]], batch_size: int, seed: i
     at the VLA's mean as in train_perception: `rlt.vla.train.pretrain(goal_batches=)`."""
     if not views or batch_size < 1:
         raise ValueError("view_batches needs views and batch_size >= 1")
-    index = [(v, i) for v, view in enumerate(views) for i in range(len(view["goal"]))]
+    index = _index(views)
     rng = np.random.default_rng(seed)
     while True:
         yield _batch(vla, views, [index[int(k)] for k in rng.integers(len(index), size=batch_size)])
@@ -303,6 +308,12 @@ def goal_errors(vla: VLA, views: dict[str, Any]) -> dict[str, float]:
 GOAL_BINS = ((0.0, 0.01), (0.01, 0.02), (0.02, 0.05))  # m: distance of the right hand from its goal
 
 
+def inside_clip(goal: np.ndarray) -> np.ndarray:
+    """Which (n, 12) goal labels have the right hand's position inside the goal head's clip
+    (GOAL_CLIP, 5 cm an axis): beyond it the head is not asked for the value."""
+    return np.all(np.abs(goal[:, RIGHT_X:RIGHT_X + 3]) < GOAL_CLIP / GOAL_SCALE[0], axis=1)
+
+
 def goal_reading(vla: VLA, views: dict[str, Any], bins=GOAL_BINS, own_proprio: bool = False) -> dict[str, dict]:
     """How well the goal head reads the right hand's sideways goal on `views`, per band of the
     label's distance `bins` ((lo, hi) m; views whose label is beyond the goal clip, 5 cm on an
@@ -312,7 +323,7 @@ def goal_reading(vla: VLA, views: dict[str, Any], bins=GOAL_BINS, own_proprio: b
     mean, or with `own_proprio` the views' own (what a VLA that acts sees)."""
     g, p = views["goal"], goal_predictions(vla, views, own_proprio)
     d = np.linalg.norm(g[:, RIGHT_X:RIGHT_X + 3], axis=1)
-    inside = np.all(np.abs(g[:, RIGHT_X:RIGHT_X + 3]) < GOAL_CLIP / GOAL_SCALE[0], axis=1)
+    inside = inside_clip(g)
     out = {}
     for lo, hi in bins:
         k = inside & (d >= lo) & (d < hi)
@@ -327,17 +338,19 @@ def goal_reading(vla: VLA, views: dict[str, Any], bins=GOAL_BINS, own_proprio: b
     return out
 
 
-def run_perception(cfg: PerceptionConfig, model, tasks, out_path, held_out: int = 200, progress: bool = False) -> dict:
+def run_perception(cfg: PerceptionConfig, model, tasks, out_path, held_out: int = 200, progress: bool = False,
+                   views: list[dict[str, Any]] | None = None) -> dict:
     """Perception-pretrain a fresh VLA of config `model` on `tasks`' views and save it (a VLA
     checkpoint whose expert is untrained) to `out_path`; returns a report with the goal head's
     held-out errors (`held_out` critical views per task, drawn as the training views on another seed
-    stream) before and after."""
+    stream, and as many grasp views "TASK/grasp" when there are grasp views) before and after.
+    `views` are `collect_views(tasks, cfg, model.image_size)` when the caller has them already."""
     from rlt.vla.checkpoint import save_vla  # checkpoint imports the model only; keep this module light
 
     if not cfg.enabled:
         raise ValueError("run_perception: PerceptionConfig.steps is 0 (perception pretraining is off)")
     t0 = time.perf_counter()
-    views = collect_views(tasks, cfg, model.image_size)
+    views = collect_views(tasks, cfg, model.image_size) if views is None else views
     tests = {task: render_views(task, "critical", held_out, model.image_size, cfg.seed + 1, cfg.rollout_steps,
                                 cfg.rollout_share) for task in tasks}
     if cfg.grasp_views:  # and as many grasp views, where the hand is off the part

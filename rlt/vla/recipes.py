@@ -63,13 +63,15 @@ def loss_summary(history: dict, key: str) -> dict:
 
 
 def run_pretrain(cfg: PretrainConfig, demo_root: Path | str, out_path: Path | str,
-                 corpus_root: Path | str | None = None, perception_path: Path | str | None = None) -> tuple[dict, dict]:
+                 corpus_root: Path | str | None = None, perception_path: Path | str | None = None,
+                 views: list | None = None) -> tuple[dict, dict]:
     """Pretrain one generalist VLA on all `cfg.tasks` demos (and corpus, from `corpus_root`, if
     `cfg.use_corpus`); returns (report, history). With `cfg.perception` enabled its backbone and goal
     head are first perception-pretrained on the tasks' views; `perception_path` starts from
     such weights made elsewhere instead (rlt.vla.perception.run_perception). With
-    `cfg.perception.keep_batch` the views (rendered here if the perception ran elsewhere) stay in
-    the goal loss of the VLA's training."""
+    `cfg.perception.keep_batch` the views stay in the goal loss of the VLA's training; `views` are
+    `collect_views` of `cfg.perception` when the caller rendered them already (else they are
+    rendered here, when needed)."""
     if cfg.use_corpus and corpus_root is None:
         raise ValueError("use_corpus is set but no corpus_root was given")
     torch.set_num_threads(cfg.threads)
@@ -84,10 +86,11 @@ def run_pretrain(cfg: PretrainConfig, demo_root: Path | str, out_path: Path | st
     if perception_path is not None:
         load_perception(vla, perception_path)
     t_load = time.perf_counter() - t0
-    perception, views = {}, None
+    perception = {}
     if (cfg.perception.enabled and perception_path is None) or cfg.perception.keep_batch:
         t1 = time.perf_counter()
-        views = collect_views(cfg.tasks, cfg.perception, cfg.model.image_size)
+        if views is None:
+            views = collect_views(cfg.tasks, cfg.perception, cfg.model.image_size)
         perception = {"perception_views": sum(len(v["goal"]) for v in views), "perception_keep_batch": cfg.perception.keep_batch}
         if cfg.perception.enabled and perception_path is None:
             p_hist = train_perception(vla, views, cfg.perception, progress=cfg.train.progress)
