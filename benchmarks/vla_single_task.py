@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import collections
 import json
+import pickle
 import time
 from pathlib import Path
 
@@ -46,6 +47,30 @@ from rlt.vla.model import VLAConfig
 from rlt.vla.perception import PerceptionConfig, collect_views, run_perception
 from rlt.vla.recipes import PretrainConfig, run_pretrain
 from rlt.vla.train import TrainConfig
+
+
+VIEWS, VIEWS_SPEC = "views.pkl", "views.json"
+VIEW_FIELDS = ("resets_critical", "resets_full", "rollout_steps", "rollout_share", "grasp_views", "grasp_offset", "seed")
+
+
+def views_spec(task: str, perception: PerceptionConfig, image_size: int) -> dict:
+    return {"task": task, "image_size": image_size, **{k: getattr(perception, k) for k in VIEW_FIELDS}}
+
+
+def cached_views(out: Path, task: str, perception: PerceptionConfig, image_size: int, workers: int) -> list:
+    """The perception views of these options: from `out` when an earlier call rendered them (its
+    views.json was checked against the options before any work), else rendered on `workers`
+    processes and kept there (written to a temporary file, then renamed)."""
+    if (out / VIEWS).exists() and (out / VIEWS_SPEC).exists():
+        with open(out / VIEWS, "rb") as f:
+            return pickle.load(f)
+    views = collect_views((task,), perception, image_size, workers=workers)
+    tmp = out / (VIEWS + ".tmp")
+    with open(tmp, "wb") as f:
+        pickle.dump(views, f, protocol=pickle.HIGHEST_PROTOCOL)
+    tmp.rename(out / VIEWS)
+    (out / VIEWS_SPEC).write_text(json.dumps(views_spec(task, perception, image_size)))
+    return views
 
 
 def pair(value: str, name: str) -> tuple[int, int]:
@@ -133,6 +158,9 @@ def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, flow_sa
     trained = json.loads((out / "train.json").read_text()) if (out / "train.json").exists() else None
     if trained is not None and trained["tasks"] != [task]:  # before any recording
         raise click.BadParameter(f"{out} holds a VLA trained on {trained['tasks']}, not {task}", param_hint="--out")
+    if trained is None and (out / VIEWS_SPEC).exists() and json.loads((out / VIEWS_SPEC).read_text()) != views_spec(task, perception, image_size):
+        raise click.BadParameter(f"{out / VIEWS_SPEC} describes other views than these options': "
+                                 f"{(out / VIEWS_SPEC).read_text()}; use another --out", param_hint="--out")
     out.mkdir(parents=True, exist_ok=True)
     timings = {}  # of this invocation (0 where the data were there already)
     t0 = time.perf_counter()
@@ -145,14 +173,16 @@ def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, flow_sa
                                            episodes_full=corpus[1], dart=DartConfig(noise_std=0.0), image_stride=corpus_stride,
                                            workers=workers), out / "corpus" / task)
     timings["corpus_s"] = round(time.perf_counter() - t0 - timings["demos_s"], 1)
-    views = None  # rendered once for the perception stage and the training that keeps them
+    views = None  # rendered once (and kept in --out) for the perception stage and the training that keeps them
+    if trained is None and (perception_keep or (perception.enabled and not (out / "perception.pt").exists())):
+        t_v = time.perf_counter()
+        views = cached_views(out, task, perception, image_size, workers)
+        timings["views_s"] = round(time.perf_counter() - t_v, 1)
     if perception.enabled and trained is None:
         perception_path = out / "perception.pt"
         if not perception_path.exists():
             t_p = time.perf_counter()
             torch.set_num_threads(threads)
-            if perception_keep:
-                views = collect_views((task,), perception, image_size)
             rep = run_perception(perception, cfg.model, (task,), perception_path, views=views)
             (out / "perception.json").write_text(json.dumps(rep, indent=1))
             timings["perception_s"] = round(time.perf_counter() - t_p, 1)

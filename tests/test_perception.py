@@ -9,7 +9,7 @@ import torch
 from rlt.data.collect import episode_seeds
 from rlt.vla.model import VLA, VLAConfig
 from rlt.envs.registry import make_env
-from rlt.vla.perception import (GRASP_HEIGHTS, NEAR, PerceptionConfig, goal_errors, goal_reading, grasp_views, load_perception, render_grasp_views,
+from rlt.vla.perception import (GRASP_HEIGHTS, NEAR, PerceptionConfig, collect_views, goal_errors, goal_reading, grasp_views, load_perception, render_grasp_views,
                                 render_views, run_perception, train_perception, view_batches)
 from rlt.vla.train import TrainConfig, pretrain
 
@@ -71,6 +71,14 @@ def test_grasp_views_move_the_hand_or_the_part_off_the_grasp_and_the_label_follo
     with pytest.raises(RuntimeError, match="only 0"):
         grasp_views(env, [], 1)
     env.close()
+
+
+def test_collect_views_renders_the_same_views_on_several_processes():
+    cfg = PerceptionConfig(resets_critical=2, grasp_views=1)
+    one, two = collect_views(("ethernet",), cfg, 32), collect_views(("ethernet",), cfg, 32, workers=2)
+    assert [len(v["goal"]) for v in one] == [2, 1]  # critical resets, then grasp views
+    for a, b in zip(one, two, strict=True):
+        assert all(np.array_equal(a[k], b[k]) for k in ("images", "goal", "proprio"))
 
 
 def test_view_batches_add_their_goal_loss_to_the_vla_training(tmp_path):

@@ -22,6 +22,13 @@ def test_single_task_then_a_fine_tune_that_keeps_grasp_views(tmp_path):
     assert result.exit_code == 0, result.output
     trained = json.loads((src / "train.json").read_text())
     assert trained["perception_views"] == 2 and trained["perception_keep_batch"] == 2 and "perception_steps" not in trained
+    assert (src / "views.pkl").exists() and json.loads((src / "views.json").read_text())["grasp_views"] == 2
+    # the views kept in --out are checked against the options before any work
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "views.json").write_text((src / "views.json").read_text())
+    bad = CliRunner().invoke(single.main, ["--out", str(other)] + args[4:] + ["--perception-grasp", "3"])
+    assert bad.exit_code != 0 and "views.json" in bad.output and not (other / "demos").exists()
     result = CliRunner().invoke(relabel.main, ["--src", str(src), "--out", str(tmp_path / "ft"), "--variant", "control",
                                                "--steps", "2", "--keep-grasp", "2", "--keep-batch", "2", "--eval", "1,0"])
     assert result.exit_code == 0, result.output

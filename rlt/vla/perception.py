@@ -40,8 +40,10 @@ an action, a demonstration or an evaluation seed.
 
 from __future__ import annotations
 
+import multiprocessing as mp
 import time
 from dataclasses import dataclass
+from functools import partial
 from typing import Any, Iterator, Mapping
 
 import mujoco
@@ -209,14 +211,23 @@ def render_grasp_views(task: str, n: int, image_size: int, seed: int = 0,
         env.close()
 
 
-def collect_views(tasks, cfg: PerceptionConfig, image_size: int) -> list[dict[str, Any]]:
+def collect_views(tasks, cfg: PerceptionConfig, image_size: int, workers: int = 1) -> list[dict[str, Any]]:
     """Every task's views (one dict per task and kind of view: critical resets, full-task resets,
-    grasp views)."""
-    views = [render_views(task, setting, n, image_size, cfg.seed, cfg.rollout_steps, cfg.rollout_share)
-             for task in tasks for setting, n in (("critical", cfg.resets_critical), ("full", cfg.resets_full)) if n > 0]
+    grasp views), in that order. With `workers` > 1 the kinds render in as many processes at
+    once (each kind is deterministic on its own, so the views are the same for any `workers`)."""
+    jobs = [partial(render_views, task, setting, n, image_size, cfg.seed, cfg.rollout_steps, cfg.rollout_share)
+            for task in tasks for setting, n in (("critical", cfg.resets_critical), ("full", cfg.resets_full)) if n > 0]
     if cfg.grasp_views:
-        views += [render_grasp_views(task, cfg.grasp_views, image_size, cfg.seed, cfg.grasp_offset) for task in tasks]
-    return views
+        jobs += [partial(render_grasp_views, task, cfg.grasp_views, image_size, cfg.seed, cfg.grasp_offset)
+                 for task in tasks]
+    if workers <= 1 or len(jobs) <= 1:
+        return [job() for job in jobs]
+    with mp.get_context("spawn").Pool(min(workers, len(jobs))) as pool:
+        return pool.map(_call, jobs, chunksize=1)
+
+
+def _call(job):
+    return job()
 
 
 def _batch(vla: VLA, views: list[dict[str, Any]], picks, own_proprio: bool = False) -> dict[str, Any]:
