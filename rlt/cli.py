@@ -69,8 +69,11 @@ def check(params_path: str, profile: str | None) -> None:
 @click.option("--vla-dir", default="data/vla", show_default=True, type=click.Path(file_okay=False),
               help="rlt: where the task's VLA and RL token are.")
 @click.option("--execute-steps", default=10, show_default=True, type=click.IntRange(min=1),
-              help="base: chunk steps executed before re-planning (eval_base.execute_steps).")
-def rollout(task, policy, checkpoint, video, episodes, setting, vla_dir, execute_steps) -> None:
+              help="base: chunk steps executed before re-planning once the critical phase started (eval_base.execute_steps).")
+@click.option("--approach-execute-steps", default=None, type=click.IntRange(1, 50),
+              help="base: the same before the critical-phase detector fires (eval_base.approach_execute_steps; "
+                   "default: --execute-steps). An RLT run's base uses the run's own.")
+def rollout(task, policy, checkpoint, video, episodes, setting, vla_dir, execute_steps, approach_execute_steps) -> None:
     """Roll out a checkpoint on a task and save a video of the three cameras."""
     from tqdm import tqdm
 
@@ -86,7 +89,7 @@ def rollout(task, policy, checkpoint, video, episodes, setting, vla_dir, execute
                            f"{row['seconds']:.2f} s", file=sys.stderr)
 
             frames, rows = record(task, policy, checkpoint, episodes, setting, vla_dir, execute_steps,
-                                  on_episode=on_episode)
+                                  approach_execute_steps=approach_execute_steps, on_episode=on_episode)
         path = save_video(frames, video)
     except RolloutError as e:
         raise click.ClickException(str(e)) from None

@@ -5,8 +5,9 @@
         --video rlt.gif --episodes 3 --setting full
 
 Episode i runs evaluation seed i of the setting (the seeds `eval_base` and the online runs'
-evaluation rounds use), exactly as in evaluation: the base VLA re-plans every `execute_steps`
-steps; the RLT actor is deterministic and, in the full task, takes over from the base VLA when
+evaluation rounds use), exactly as in evaluation: the base VLA re-plans every
+`approach_execute_steps` steps until the critical-phase detector fires and every `execute_steps`
+after (`PhaseCadence`, eval_base's cadences); the RLT actor is deterministic and, in the full task, takes over from the base VLA when
 the critical phase starts. Every `frame_every`-th control step the three cameras are rendered
 side by side (base, left wrist, right wrist), upscaled UPSCALE times under a caption
 (rlt.report.media.CameraRecorder, the recorder of the report's GIFs too).
@@ -69,7 +70,7 @@ def check_inputs(task: str, policy: str, checkpoint: str | Path, episodes: int =
 
 def record(task: str, policy: str, checkpoint: str | Path, episodes: int = 1, setting: str = "critical",
            vla_dir: str | Path = "data/vla", execute_steps: int = 10, frame_every: int = FRAME_EVERY,
-           on_episode: Callable[[dict], None] | None = None) -> tuple[list[np.ndarray], list[dict]]:
+           approach_execute_steps: int | None = None, on_episode: Callable[[dict], None] | None = None) -> tuple[list[np.ndarray], list[dict]]:
     """Frames and one result row (success, steps, seconds, ...) per episode of `policy` on `task`.
 
     base: `checkpoint` is a fine-tuned VLA (data/vla/<task>.pt). rlt: `checkpoint` is an RLT run's
@@ -77,7 +78,7 @@ def record(task: str, policy: str, checkpoint: str | Path, episodes: int = 1, se
     import torch
 
     from rlt.eval.rollout import eval_seeds, run_episode
-    from rlt.eval.vla_eval import SETTING_SEED_BASE, RenderOnReplan
+    from rlt.eval.vla_eval import SETTING_SEED_BASE, PhaseCadence, RenderOnReplan
     from rlt.envs.registry import make_env
     from rlt.report.media import CameraRecorder
 
@@ -97,7 +98,10 @@ def record(task: str, policy: str, checkpoint: str | Path, episodes: int = 1, se
             n = vla.config.image_size
             env = CameraRecorder(make_env(task, setting, image_size=n, render=False), UPSCALE * n,
                                  f"base {task}/{setting}", frame_every)
-            actor = RenderOnReplan(VLAPolicy(vla, execute_steps=execute_steps, instruction=env.instruction), env)
+            base = VLAPolicy(vla, execute_steps=execute_steps, instruction=env.instruction)
+            actor = RenderOnReplan(base, env)
+            if approach_execute_steps not in (None, execute_steps):  # as evaluate_vla's workers
+                actor = PhaseCadence(actor, base, env, approach_execute_steps)
             for seed in seeds:
                 rows.append(run_episode(env, actor, seed, setting))
                 frames += env.frames  # the recorder starts a new clip at every reset
@@ -119,7 +123,9 @@ def record(task: str, policy: str, checkpoint: str | Path, episodes: int = 1, se
             agent.load_state_dict(ck["agent"])
             run_cfg = ck.get("config") or {}
             ro = make_rollout(task, vla, tok, agent.cfg, setting, run_cfg.get("env") or {},
-                              execute_steps=run_cfg.get("execute_steps", execute_steps), agent=agent)
+                              # the base's cadence before the handoff, as the run had it (train_online)
+                              execute_steps=run_cfg.get("approach_execute_steps") or run_cfg.get("execute_steps", execute_steps),
+                              agent=agent)
             n = ro.env.config.image_size
             ro.env = CameraRecorder(ro.env, UPSCALE * n, f"rlt {task}/{setting}", frame_every)
             for seed in seeds:
