@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -196,6 +198,8 @@ def test_goal_reading_reports_error_and_correlation_per_band(tmp_path):
     save_vla(vla, tmp_path / "v.pt")
     out = tmp_path / "r.jsonl"
     result = CliRunner().invoke(load_benchmark("goal_reading").main,
-                                ["--vla", str(tmp_path / "v.pt"), "--grasp-views", "3", "--out", str(out)])
+                                ["--vla", str(tmp_path / "v.pt"), "--grasp-views", "3", "--resets", "4", "--out", str(out)])
     assert result.exit_code == 0, result.output
-    assert '"views": 3' in out.read_text()
+    row = json.loads(out.read_text())
+    assert row["grasp_views"]["0-50 mm"]["views"] == 3
+    assert row["critical_resets"]["views"] == 4 and {"x_mm", "y_mm", "rz_deg"} <= set(row["critical_resets"])
