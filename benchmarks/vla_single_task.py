@@ -19,7 +19,9 @@ this in a worktree that has it (with PYTHONPATH at the worktree: an editable ins
 to the main checkout); `--model KEY=VALUE` overrides `VLAConfig` for levers in the model. `--perception-steps N`
 first pretrains the backbone and goal head on reset views (`rlt.vla.perception`; written to
 `--out`/perception.pt, reused when present), `--perception PATH` starts from such a checkpoint
-made elsewhere (so two recipes can share one). `--perception-grasp N` adds N grasp views (the hand
+made elsewhere (so two recipes can share one). The views render on `--workers` processes and stay in
+`--out`/views.pkl (their options in views.json, checked against these before any work), so a second
+recipe can share them (symlink both files into its `--out`). `--perception-grasp N` adds N grasp views (the hand
 moved sideways off the plug just before the grasp, `PerceptionConfig.grasp_views`), `--perception-keep K`
 keeps K of the views in every step of the VLA's goal loss (`PerceptionConfig.keep_batch`; with
 `--perception PATH` the views described by the other `--perception-*` options are rendered for it). A second
