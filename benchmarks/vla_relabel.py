@@ -19,7 +19,8 @@ The measurement behind issue 18's "corrective data" lever (docs/findings.md). `-
    `--variant corrective`; `control` is the same fine-tune without them, so extra training alone
    is measured apart), normalization kept; with `--keep-grasp N` each step also adds the goal loss on
    `--keep-batch` of N grasp views (the hand moved off the plug just before the grasp;
-   `rlt.vla.perception.render_grasp_views`, `PerceptionConfig.keep_batch`); then evaluated as eval_base (critical, full) on
+   `rlt.vla.perception.render_grasp_views`, `PerceptionConfig.keep_batch`; the source's own when
+   vla_single_task kept the same ones in it); then evaluated as eval_base (critical, full) on
    `--seed-set` seeds, re-planning every `--approach-execute-steps` before the handoff, C = 10 after.
 Each evaluation appends a line to `--out`/results.jsonl.
 """
@@ -42,9 +43,22 @@ from rlt.eval.vla_eval import evaluate_vla
 from rlt.vla.checkpoint import load_vla, save_vla
 from rlt.vla.dataset import ChunkDataset
 from rlt.vla.demos import load_training_episodes
-from rlt.vla.perception import goal_errors, inside_clip, render_grasp_views, render_views, view_batches
+from rlt.vla.perception import PerceptionConfig, goal_errors, inside_clip, render_grasp_views, render_views, view_batches
 from rlt.vla.train import TrainConfig, pretrain
-from vla_single_task import pair  # benchmarks/ is on the path when run as a script
+from vla_single_task import pair, saved_views  # benchmarks/ is on the path when run as a script
+
+def source_grasp_views(src: Path, task: str, n: int, image_size: int) -> dict:
+    """`n` grasp views of stream 0 (`render_grasp_views`): the ones vla_single_task kept in `src`
+    when it rendered the same (views.json), else rendered here."""
+    saved = saved_views(src)
+    if saved is not None:
+        spec, views = saved
+        same = {"task": task, "image_size": image_size, "grasp_views": n, "seed": 0,
+                "grasp_offset": PerceptionConfig.grasp_offset}
+        if all(spec.get(k) == v for k, v in same.items()):
+            return views[-1]  # collect_views puts a task's grasp views last
+    return render_grasp_views(task, n, image_size, seed=0)
+
 
 def goal_error(vla, views: dict) -> dict:
     """Median |error| (mm) of the right hand's goal x / y on `views` whose label is inside the clip."""
@@ -142,7 +156,7 @@ def main(src, out, variant, mode, episodes, takeovers, operator_share, approach_
         data = [ep for sub in subs for ep in load_training_episodes(src / sub / task)] + relabelled
         keep = None
         if keep_grasp:  # the hand moved off the plug at the grasp: the offset the demos never vary
-            views = render_grasp_views(task, keep_grasp, vla.config.image_size, seed=0)
+            views = source_grasp_views(src, task, keep_grasp, vla.config.image_size)
             keep = view_batches(vla, [views], keep_batch, seed=train_seed)
         history = pretrain(vla, ChunkDataset(data, chunk_size=vla.config.chunk_size), train, fit_normalization=False,
                            goal_batches=keep)

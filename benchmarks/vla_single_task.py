@@ -59,13 +59,21 @@ def views_spec(task: str, perception: PerceptionConfig, image_size: int) -> dict
     return {"task": task, "image_size": image_size, **{k: getattr(perception, k) for k in VIEW_FIELDS}}
 
 
+def saved_views(out: Path) -> tuple[dict, list] | None:
+    """(spec, views) that an earlier call kept in `out`, or None."""
+    if not ((out / VIEWS).exists() and (out / VIEWS_SPEC).exists()):
+        return None
+    with open(out / VIEWS, "rb") as f:
+        return json.loads((out / VIEWS_SPEC).read_text()), pickle.load(f)
+
+
 def cached_views(out: Path, task: str, perception: PerceptionConfig, image_size: int, workers: int) -> list:
     """The perception views of these options: from `out` when an earlier call rendered them (its
     views.json was checked against the options before any work), else rendered on `workers`
     processes and kept there (written to a temporary file, then renamed)."""
-    if (out / VIEWS).exists() and (out / VIEWS_SPEC).exists():
-        with open(out / VIEWS, "rb") as f:
-            return pickle.load(f)
+    saved = saved_views(out)
+    if saved is not None:
+        return saved[1]
     views = collect_views((task,), perception, image_size, workers=workers)
     tmp = out / (VIEWS + ".tmp")
     with open(tmp, "wb") as f:

@@ -78,7 +78,7 @@ def record(task: str, policy: str, checkpoint: str | Path, episodes: int = 1, se
     import torch
 
     from rlt.eval.rollout import eval_seeds, run_episode
-    from rlt.eval.vla_eval import SETTING_SEED_BASE, PhaseCadence, RenderOnReplan
+    from rlt.eval.vla_eval import SETTING_SEED_BASE, base_actor
     from rlt.envs.registry import make_env
     from rlt.report.media import CameraRecorder
 
@@ -98,10 +98,8 @@ def record(task: str, policy: str, checkpoint: str | Path, episodes: int = 1, se
             n = vla.config.image_size
             env = CameraRecorder(make_env(task, setting, image_size=n, render=False), UPSCALE * n,
                                  f"base {task}/{setting}", frame_every)
-            base = VLAPolicy(vla, execute_steps=execute_steps, instruction=env.instruction)
-            actor = RenderOnReplan(base, env)
-            if approach_execute_steps not in (None, execute_steps):  # as evaluate_vla's workers
-                actor = PhaseCadence(actor, base, env, approach_execute_steps)
+            actor = base_actor(VLAPolicy(vla, execute_steps=execute_steps, instruction=env.instruction), env,
+                               approach_execute_steps)
             for seed in seeds:
                 rows.append(run_episode(env, actor, seed, setting))
                 frames += env.frames  # the recorder starts a new clip at every reset

@@ -5,8 +5,11 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 from click.testing import CliRunner
 from conftest import load_benchmark
+
+from rlt.vla.perception import render_grasp_views
 
 TINY = ["d_model=32", "n_layers=1", "n_heads=2", "expert_d_model=32", "expert_layers=1", "expert_heads=2",
         "stem_channels=8", "num_flow_steps=2", "goal_conditioning=true"]
@@ -16,12 +19,12 @@ def test_single_task_then_a_fine_tune_that_keeps_grasp_views(tmp_path):
     single, relabel = load_benchmark("vla_single_task"), load_benchmark("vla_relabel")
     src = tmp_path / "src"
     args = ["--task", "ethernet", "--out", str(src), "--demos", "2,0", "--corpus", "0,0", "--image-size", "32",
-            "--steps", "2", "--goal-weight", "1", "--perception-resets", "0,0", "--perception-grasp", "2",
+            "--steps", "2", "--goal-weight", "1", "--perception-resets", "2,0", "--perception-grasp", "2",
             "--perception-keep", "2", "--episodes", "1"]
     result = CliRunner().invoke(single.main, args + [a for m in TINY for a in ("--model", m)])
     assert result.exit_code == 0, result.output
     trained = json.loads((src / "train.json").read_text())
-    assert trained["perception_views"] == 2 and trained["perception_keep_batch"] == 2 and "perception_steps" not in trained
+    assert trained["perception_views"] == 4 and trained["perception_keep_batch"] == 2 and "perception_steps" not in trained
     assert (src / "views.pkl").exists() and json.loads((src / "views.json").read_text())["grasp_views"] == 2
     # the views kept in --out are checked against the options before any work
     other = tmp_path / "other"
@@ -29,6 +32,11 @@ def test_single_task_then_a_fine_tune_that_keeps_grasp_views(tmp_path):
     (other / "views.json").write_text((src / "views.json").read_text())
     bad = CliRunner().invoke(single.main, ["--out", str(other)] + args[4:] + ["--perception-grasp", "3"])
     assert bad.exit_code != 0 and "views.json" in bad.output and not (other / "demos").exists()
+    # the fine-tune keeps the source's own grasp views (not its reset views) instead of rendering them again
+    kept = relabel.source_grasp_views(src, "ethernet", 2, 32)
+    fresh = render_grasp_views("ethernet", 2, 32)
+    assert all(np.array_equal(kept[k], fresh[k]) for k in ("images", "goal", "proprio"))
+    assert relabel.source_grasp_views(src, "ethernet", 1, 32)["goal"].shape == (1, 12)  # other count: rendered
     result = CliRunner().invoke(relabel.main, ["--src", str(src), "--out", str(tmp_path / "ft"), "--variant", "control",
                                                "--steps", "2", "--keep-grasp", "2", "--keep-batch", "2", "--eval", "1,0"])
     assert result.exit_code == 0, result.output

@@ -89,6 +89,16 @@ class PhaseCadence:
         return self.actor.act(obs)
 
 
+def base_actor(policy, env, approach_execute_steps: int | None = None):
+    """The base VLA `policy` as evaluation runs it in `env`: cameras rendered only at re-plans
+    (RenderOnReplan), and with an `approach_execute_steps` other than its own cadence, that
+    cadence until the critical-phase detector fires (PhaseCadence)."""
+    actor = RenderOnReplan(policy, env)
+    if approach_execute_steps not in (None, policy.execute_steps):
+        actor = PhaseCadence(actor, policy, env, approach_execute_steps)
+    return actor
+
+
 class _Callback:
     """In-process stand-in for the workers' queue: `put` calls the progress callback."""
 
@@ -107,9 +117,7 @@ def _worker(args) -> list[dict]:
     vla = load_vla(vla_path, device="cpu")
     env = make_env(task, setting, image_size=vla.config.image_size, render=False)
     base = VLAPolicy(vla, execute_steps=execute_steps, instruction=env.instruction, noise_scale=noise_scale)
-    policy = RenderOnReplan(base, env)
-    if approach_execute_steps not in (None, execute_steps):
-        policy = PhaseCadence(policy, base, env, approach_execute_steps)
+    policy = base_actor(base, env, approach_execute_steps)
     with torch.no_grad():
         rows = evaluate(env, policy, seeds, progress=done.put if done is not None else None, **labels)
     env.close()
