@@ -237,6 +237,31 @@ def test_connector_operator_aligns_before_it_descends(task):
     assert np.hypot(*(cmd.pos[:2] - hand[:2])) > 0.001  # and it goes sideways, toward the opening
 
 
+@pytest.mark.parametrize("task", ["ethernet", "charger"])
+def test_operator_probes_only_at_the_opening(task):
+    """The operator's probe (a retreat at the contact approach) starts only near the port or socket:
+    on the full task's stand the connector sits lower than the opening, and a test on height alone
+    made the operator back off into the stand right after the grasp (charger: pushing down for
+    10-18 steps, up to max_probes times), a stall its clones could not leave."""
+    require_task(task)
+    env = make_env(task, "full", render=False)
+    starts = []
+    for seed in (7_000_001, 7_000_003):  # both probed at the stand before the fix
+        obs, info = env.reset(seed=seed)
+        tel = make_teleop(env, seed=seed)
+        before = 0
+        while True:
+            a = tel.act(obs)
+            if tel.retreat_left > before:
+                starts.append(info["phase"])
+            before = tel.retreat_left
+            obs, _, terminated, truncated, info = env.step(a)
+            if terminated or truncated:
+                break
+        assert info["success"], (task, seed, info)
+    assert starts and set(starts) == {"critical"}, f"{task}: probes began in phases {starts}"
+
+
 def _screw_press_while_turning(steps: int = 60):
     """Engaged by the operator, then pushed with the drive's full force while turning:
     (peak low-passed push, turns gained, the last info)."""

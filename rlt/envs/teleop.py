@@ -53,6 +53,15 @@ class TeleopConfig:
             raise ValueError("teleop.max_probes and teleop.pause_steps must be >= 0")
 
 
+# m: a touch counts as the contact approach (where the operator may probe) only this close to
+# the opening's axis; the parts' stands are 15-25 cm away. On the full task's stand the connectors
+# sit lower than their port or socket, so a test on height alone fired right after the grasp: the
+# operator "probed" into the stand (the retreat backs off from the lift target, down or sideways,
+# for 10-18 steps, up to max_probes times), a stall that nothing in the state announces and that a
+# clone of it could not leave (docs/findings.md, 2026-12-21, evening).
+CONTACT_RADIUS = 0.03
+
+
 @dataclass
 class ArmCommand:
     """Desired end-effector pose of one arm; the teleoperator turns it into a bounded delta."""

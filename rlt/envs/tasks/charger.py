@@ -25,7 +25,7 @@ from rlt.envs import scene
 from rlt.envs.base import BimanualEnv, Graspable
 from rlt.envs.fixtures import recessed_hole_geoms
 from rlt.envs.geometry import euler_to_quat, quat_conj, quat_mul, quat_rotate, yaw_of
-from rlt.envs.teleop import ArmCommand, Teleoperator
+from rlt.envs.teleop import CONTACT_RADIUS, ArmCommand, Teleoperator
 
 # Plug (half sizes, plug frame): a body with two flat blades pointing down (-z), US-style:
 # the blades are thin along x, where they are 12.7 mm apart, and wide along y.
@@ -282,7 +282,8 @@ class ChargerTeleop(Teleoperator):
         self.aim_yaw = float(self.rng.normal(0.0, self.AIM_STD_YAW * k))
 
     def contact_reached(self, env: ChargerEnv) -> bool:
-        return bool(env.prong_tips()[:, 2].max() < 0.0005)
+        tips = env.prong_tips()
+        return bool(tips[:, 2].max() < 0.0005 and np.hypot(*tips.mean(axis=0)[:2]) < CONTACT_RADIUS)
 
     def _hand_target(self, env: ChargerEnv, tip_socket, yaw: float) -> tuple[np.ndarray, np.ndarray]:
         """Hand pose that puts the prong-tip midpoint at `tip_socket` (socket frame), upright at `yaw`.

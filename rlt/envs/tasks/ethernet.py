@@ -26,7 +26,7 @@ from rlt.envs import scene
 from rlt.envs.base import BimanualEnv, Graspable
 from rlt.envs.fixtures import recessed_hole_geoms
 from rlt.envs.geometry import euler_to_quat, quat_rotate, yaw_of
-from rlt.envs.teleop import ArmCommand, Teleoperator
+from rlt.envs.teleop import CONTACT_RADIUS, ArmCommand, Teleoperator
 
 # Connector section (half sizes) and port clearance.
 PLUG_HX, PLUG_HY, PLUG_HZ = 0.006, 0.004, 0.012
@@ -222,7 +222,8 @@ class EthernetTeleop(Teleoperator):
         return env.hand_pose_for_object("plug", plug_center, q)
 
     def contact_reached(self, env: EthernetEnv) -> bool:
-        return bool(env.plug_tip_in_port()[2] < 0.003)
+        p = env.plug_tip_in_port()
+        return bool(p[2] < 0.003 and np.hypot(p[0], p[1]) < CONTACT_RADIUS)
 
     def arm_commands(self, env: EthernetEnv) -> dict[str, ArmCommand]:
         left = ArmCommand(pos=np.array(scene.HOME_POS["left"]), quat=np.array([1.0, 0, 0, 0]))
