@@ -10,6 +10,13 @@ and records, per episode, the plug's offset from the opening when its tip first 
 connector tasks, ethernet and charger), the peak contact force on the part, how the episode ended
 and where (the same offsets and depth at its last step: a timeout that hovers from one that presses).
 The success count alone does not say whether a lever sharpened the final alignment: this does.
+
+With `--reading` (a VLA only) it also asks whether the VLA arrives off because it misreads: at the
+arrival step its goal head reads the scene (the VLA's own observation, its own proprio, as it acts)
+and is compared with what a fresh operator would command from that state (`goal_offsets`, the
+head's training target; the charger's operator with no aim error of its own): the right hand's
+x / y error in mm and rz in deg. A head that reads to a fraction of the arrival offset leaves the
+miss to the actions; one whose error matches it says the cameras are read too coarsely.
 """
 
 from __future__ import annotations
@@ -23,12 +30,35 @@ import torch
 
 from rlt.envs.registry import make_env, make_teleop
 from rlt.eval.vla_eval import RenderOnReplan
-from rlt.rl.online import evaluation_seeds
+from rlt.rl.online import evaluation_seeds, with_images
 
 KEYS = ("tip_x", "tip_y", "tip_depth", "yaw_error")
 
 
-def run(env, policy, seed: int, height: float) -> dict:
+RIGHT_X, RIGHT_Y, RIGHT_RZ = 6, 7, 11  # the right arm's x, y, rz among the 12 goal offsets
+
+
+@torch.no_grad()
+def reading(env, obs, vla) -> dict:
+    """The VLA's goal head on this observation against a fresh operator's goal offsets here: the
+    right hand's errors (x / y mm, rz deg) and both values."""
+    from rlt.vla.policy import obs_to_batch
+
+    batch = obs_to_batch(with_images(env, obs), env.instruction)
+    pred = (vla.predict_goal(vla.embed(batch), vla._valid(batch)) / vla.goal_scale)[0].numpy()
+    tel = make_teleop(env)
+    if hasattr(tel, "aim_xy"):  # the charger's operator aims with an error of its own: none here
+        tel.aim_xy, tel.aim_yaw = np.zeros(2), 0.0
+    tel.commands = tel.arm_commands(env)
+    label = tel.goal_offsets()
+    err = pred - label
+    return {"x_mm": 1e3 * float(err[RIGHT_X]), "y_mm": 1e3 * float(err[RIGHT_Y]), "rz_deg": float(np.degrees(err[RIGHT_RZ])),
+            "label_mm": [round(1e3 * float(label[j]), 2) for j in (RIGHT_X, RIGHT_Y)],
+            "pred_mm": [round(1e3 * float(pred[j]), 2) for j in (RIGHT_X, RIGHT_Y)]}
+
+
+def run(env, policy, seed: int, height: float, vla=None) -> dict:
+    """One episode; with `vla`, its goal head's reading at the arrival step (`reading`)."""
     obs, info = env.reset(seed=seed, options={"setting": "critical"})
     policy.reset(seed=seed)
     arrival, force, done = None, 0.0, False
@@ -40,6 +70,8 @@ def run(env, policy, seed: int, height: float) -> dict:
         if arrival is None and s["tip_depth"] > -height:
             arrival = {"step": env.step_count, "lateral_mm": 1e3 * float(np.hypot(s["tip_x"], s["tip_y"])),
                        "yaw_deg": float(np.degrees(s["yaw_error"]))}
+            if vla is not None and not done:
+                arrival["reading"] = reading(env, obs, vla)
     outcome = "success" if info["success"] else (info["failure_reason"] or "timeout")
     s = env.task_state()  # where the episode ended: a timeout that hovers differs from one that pushes
     end = {"lateral_mm": 1e3 * float(np.hypot(s["tip_x"], s["tip_y"])), "depth_mm": 1e3 * float(s["tip_depth"]),
@@ -55,10 +87,13 @@ def run(env, policy, seed: int, height: float) -> dict:
 @click.option("--episodes", default=20, show_default=True, type=click.IntRange(min=1))
 @click.option("--execute", default=10, show_default=True, type=click.IntRange(1, 50), help="Steps per chunk before re-planning.")
 @click.option("--height", default=3.0, show_default=True, type=click.FloatRange(min=0.0), help="mm above the mouth plane.")
+@click.option("--reading", is_flag=True, help="Also read the VLA's goal head at arrival (see the module doc).")
 @click.option("--json-out", type=click.Path(dir_okay=False), help="Write the per-episode rows here.")
-def main(task, vla_path, operator, episodes, execute, height, json_out):
+def main(task, vla_path, operator, episodes, execute, height, reading, json_out):
     if operator == bool(vla_path):
         raise click.UsageError("give exactly one of --vla and --operator")
+    if reading and not vla_path:
+        raise click.UsageError("--reading reads a VLA's goal head: give --vla")
     torch.set_num_threads(1)
     if operator:
         env = make_env(task, "critical", render=False)
@@ -77,9 +112,12 @@ def main(task, vla_path, operator, episodes, execute, height, json_out):
     rows = []
     with torch.no_grad():
         for seed in evaluation_seeds("critical", episodes):
-            rows.append(run(env, policy, seed, height / 1e3))
+            rows.append(run(env, policy, seed, height / 1e3, vla if reading else None))
             a = rows[-1]["arrival"]
             where = "never arrived" if a is None else f"step {a['step']:3d}  {a['lateral_mm']:4.1f} mm  {a['yaw_deg']:+5.1f} deg"
+            if a is not None and "reading" in a:
+                r = a["reading"]
+                where += f"  (reads {r['x_mm']:+4.1f} / {r['y_mm']:+4.1f} mm {r['rz_deg']:+4.1f} deg off)"
             e = rows[-1]["end"]
             print(f"seed {seed}: {rows[-1]['outcome']:>12}  {where}  peak {rows[-1]['peak_force_n']:5.1f} N"
                   f"  end {e['lateral_mm']:4.1f} mm {e['depth_mm']:+5.1f} mm deep {e['yaw_deg']:+5.1f} deg", flush=True)
@@ -93,6 +131,10 @@ def main(task, vla_path, operator, episodes, execute, height, json_out):
     if arrived:
         q = lambda x: " / ".join(f"{v:.1f}" for v in np.percentile(x, [25, 50, 75]))
         print(f"  arrived {len(arrived)}/{episodes}: lateral mm (25/50/75 %) {q(lat)}, |yaw| deg {q(yaw)}")
+        read = [a["reading"] for a in arrived if "reading" in a]
+        if read:
+            print(f"  goal head at arrival, |error| (25/50/75 %): x mm {q(np.abs([r['x_mm'] for r in read]))}, "
+                  f"y mm {q(np.abs([r['y_mm'] for r in read]))}, rz deg {q(np.abs([r['rz_deg'] for r in read]))}")
     if json_out:
         with open(json_out, "w") as f:
             json.dump(rows, f, indent=1)

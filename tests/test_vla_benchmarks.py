@@ -51,3 +51,36 @@ def test_single_task_then_a_fine_tune_that_keeps_grasp_views(tmp_path):
     bad = CliRunner().invoke(relabel.main, ["--src", str(plain), "--out", str(tmp_path / "x"), "--variant", "control",
                                             "--keep-grasp", "2"])
     assert bad.exit_code != 0 and "--keep-grasp" in bad.output
+
+
+def test_arrival_reads_the_goal_head_against_the_operator(tmp_path, monkeypatch):
+    """vla_arrival --reading: at the arrival step the goal head's reading minus a fresh operator's
+    goal offsets; a head that predicts exactly those offsets reads 0 mm off."""
+    import torch
+
+    from rlt.envs.registry import make_env, make_teleop
+    from rlt.vla.checkpoint import load_vla
+
+    single, arrival = load_benchmark("vla_single_task"), load_benchmark("vla_arrival")
+    src = tmp_path / "src"
+    result = CliRunner().invoke(single.main, ["--task", "ethernet", "--out", str(src), "--demos", "1,0", "--corpus", "0,0",
+                                              "--image-size", "32", "--steps", "1", "--goal-weight", "1", "--episodes", "0"]
+                                + [a for m in TINY for a in ("--model", m)])
+    assert result.exit_code == 0, result.output
+    rows = tmp_path / "rows.json"  # --height 1 m: every episode "arrives" at its first step
+    result = CliRunner().invoke(arrival.main, ["--vla", str(src / "vla.pt"), "--episodes", "1", "--height", "1000",
+                                               "--reading", "--json-out", str(rows)])
+    assert result.exit_code == 0, result.output
+    read = json.loads(rows.read_text())[0]["arrival"]["reading"]
+    assert {"x_mm", "y_mm", "rz_deg", "label_mm", "pred_mm"} <= set(read) and "goal head at arrival" in result.output
+    vla = load_vla(src / "vla.pt", device="cpu")
+    env = make_env("ethernet", "critical", image_size=32, render=False)
+    obs, _ = env.reset(seed=3)
+    tel = make_teleop(env)
+    tel.commands = tel.arm_commands(env)
+    label = torch.from_numpy(tel.goal_offsets())[None]
+    monkeypatch.setattr(vla, "predict_goal", lambda z, valid: label * vla.goal_scale)
+    exact = arrival.reading(env, obs, vla)
+    assert max(abs(exact["x_mm"]), abs(exact["y_mm"]), abs(exact["rz_deg"])) < 1e-3, exact
+    bad = CliRunner().invoke(arrival.main, ["--operator", "--reading"])
+    assert bad.exit_code != 0 and "--reading" in bad.output
