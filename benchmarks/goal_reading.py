@@ -2,7 +2,7 @@
 the VLA's own rollout states.
 
     python benchmarks/goal_reading.py --vla PATH [--vla PATH ...] [--task ethernet]
-        [--grasp-views 300] [--resets 300] [--learner DIR] [--out FILE.jsonl]
+        [--grasp-views 300] [--resets 300] [--mouth 300] [--learner DIR] [--out FILE.jsonl]
 
 For each checkpoint (a VLA or a perception checkpoint), `rlt.vla.perception.goal_reading` on
 - `--grasp-views` grasp views (`rlt.vla.perception.render_grasp_views`: the operator stopped over the
@@ -11,6 +11,9 @@ For each checkpoint (a VLA or a perception checkpoint), `rlt.vla.perception.goal
 - `--resets` critical-phase reset views (`render_views`, seed stream 1), read as perception
   pretraining's held-out check reads them (`goal_errors`: median error x / y mm, rz deg), so a
   recipe that teaches the grasp can be checked for what it does to the reading at the critical phase;
+- `--mouth` mouth views (`render_mouth_views`, seed stream 1; Ethernet): the plug just above the
+  port, the port moved off it by up to 3 mm and 0.05 rad, where the insertion is decided (goal_errors
+  and goal_reading's correlation: the labels span only millimetres there);
 - with `--learner`, a dataset that `benchmarks/vla_relabel.py --mode relabel --operator-share 0`
   recorded (its `OUT/data/<task>`): the learner's own full-task frames before the handoff, labelled
   by the operator (`vla_relabel.learner_views`), in bands of distance from the goal.
@@ -29,7 +32,7 @@ import torch
 
 from rlt.envs.registry import TASKS, env_class
 from rlt.vla.checkpoint import load_vla
-from rlt.vla.perception import goal_errors, goal_reading, render_grasp_views, render_views
+from rlt.vla.perception import MOUTH_TASKS, goal_errors, goal_reading, render_grasp_views, render_mouth_views, render_views
 from vla_relabel import learner_views  # benchmarks/ is on the path when run as a script
 
 
@@ -39,11 +42,15 @@ from vla_relabel import learner_views  # benchmarks/ is on the path when run as 
 @click.option("--grasp-views", default=300, show_default=True, type=click.IntRange(min=0))
 @click.option("--resets", default=0, show_default=True, type=click.IntRange(min=0),
               help="Critical-phase reset views (seed stream 1) read with goal_errors.")
+@click.option("--mouth", default=0, show_default=True, type=click.IntRange(min=0),
+              help="Mouth views (the port moved off the plug just above it; seed stream 1), Ethernet.")
 @click.option("--learner", default=None, type=click.Path(exists=True, file_okay=False),
               help="The learner's relabelled frames: vla_relabel.py --mode relabel's OUT/data/<task>.")
 @click.option("--out", default=None, type=click.Path(dir_okay=False), help="Append the results here (JSON lines).")
-def main(paths, task, grasp_views, resets, learner, out):
+def main(paths, task, grasp_views, resets, mouth, learner, out):
     torch.set_num_threads(1)
+    if mouth and task not in MOUTH_TASKS:
+        raise click.BadParameter(f"mouth views exist for {list(MOUTH_TASKS)}, not {task!r}", param_hint="--mouth")
     vlas = {p: load_vla(p, device="cpu") for p in paths}  # before any rendering: a bad checkpoint fails first
     sizes = {v.config.image_size for v in vlas.values()}
     if len(sizes) > 1:
@@ -52,6 +59,7 @@ def main(paths, task, grasp_views, resets, learner, out):
     instruction = env_class(task).instruction
     grasp = render_grasp_views(task, grasp_views, size, seed=1) if grasp_views else None
     critical = render_views(task, "critical", resets, size, seed=1) if resets else None
+    near = render_mouth_views(task, mouth, size, seed=1) if mouth else None
     own = learner_views(Path(learner), instruction) if learner else None
     if own is not None and own["images"].shape[-2] != size:
         raise click.BadParameter(f"{learner}: frames of {own['images'].shape[-2]} px, the VLA takes {size}",
@@ -61,6 +69,9 @@ def main(paths, task, grasp_views, resets, learner, out):
                "grasp_views": goal_reading(vla, grasp, bins=((0.0, 0.05),)) if grasp else None,
                "grasp_views_own_proprio": goal_reading(vla, grasp, bins=((0.0, 0.05),), own_proprio=True) if grasp else None,
                "critical_resets": {"views": resets, **goal_errors(vla, critical)} if critical else None,
+               "mouth_views": {"views": mouth, **goal_errors(vla, near), **goal_reading(vla, near, bins=((0.0, 0.02),))}
+               if near else None,
+               "mouth_views_own_proprio": goal_reading(vla, near, bins=((0.0, 0.02),), own_proprio=True) if near else None,
                "learner": {"dir": learner, **goal_reading(vla, own)} if own is not None else None,
                "learner_own_proprio": goal_reading(vla, own, own_proprio=True) if own is not None else None}
         print(json.dumps(row), flush=True)

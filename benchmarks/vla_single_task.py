@@ -3,7 +3,7 @@
     python benchmarks/vla_single_task.py --task ethernet --out /tmp/vla_eth [--demos 40,10]
         [--corpus 200,0] [--corpus-stride 2] [--steps 5000] [--lr 1e-3] [--flow-samples 4] [--rotation-weight 1]
         [--goal-weight 0] [--perception-steps 0] [--perception-resets 6000,0] [--perception-rollout 0] [--perception-rollout-share 0.5]
-        [--perception-grasp 0] [--perception-keep 0] [--perception PATH]
+        [--perception-grasp 0] [--perception-mouth 0] [--perception-keep 0] [--perception PATH] [--train-seed 0]
         [--episodes 20] [--full-episodes 0] [--approach-execute-steps 10] [--seed-set report]
         [--model patch_size=2 ...] [--noise-scales 1,0] [--threads 1] [--workers 1]
 
@@ -22,7 +22,8 @@ first pretrains the backbone and goal head on reset views (`rlt.vla.perception`;
 made elsewhere (so two recipes can share one). The views render on `--workers` processes and stay in
 `--out`/views.pkl (their options in views.json, checked against these before any work), so a second
 recipe can share them (symlink both files into its `--out`). `--perception-grasp N` adds N grasp views (the hand
-moved sideways off the plug just before the grasp, `PerceptionConfig.grasp_views`), `--perception-keep K`
+moved sideways off the plug just before the grasp, `PerceptionConfig.grasp_views`), `--perception-mouth N`
+N mouth views (the port moved off the plug just above it, `PerceptionConfig.mouth_views`), `--perception-keep K`
 keeps K of the views in every step of the VLA's goal loss (`PerceptionConfig.keep_batch`; with
 `--perception PATH` the views described by the other `--perception-*` options are rendered for it). A second
 call with the same `--out` reuses the data and the trained VLA and evaluates again, e.g. at other
@@ -52,7 +53,8 @@ from rlt.vla.train import TrainConfig
 
 
 VIEWS, VIEWS_SPEC = "views.pkl", "views.json"
-VIEW_FIELDS = ("resets_critical", "resets_full", "rollout_steps", "rollout_share", "grasp_views", "grasp_offset", "seed")
+VIEW_FIELDS = ("resets_critical", "resets_full", "rollout_steps", "rollout_share", "grasp_views", "grasp_offset",
+               "mouth_views", "mouth_offset", "mouth_yaw", "seed")
 
 
 def views_spec(task: str, perception: PerceptionConfig, image_size: int) -> dict:
@@ -102,6 +104,7 @@ def pair(value: str, name: str) -> tuple[int, int]:
 @click.option("--image-size", default=64, show_default=True, help="Camera image side for the data and the model.")
 @click.option("--steps", default=5000, show_default=True)
 @click.option("--lr", default=1e-3, show_default=True)
+@click.option("--train-seed", default=0, show_default=True, help="TrainConfig.seed: data order, training noise, new weights.")
 @click.option("--flow-samples", default=4, show_default=True)
 @click.option("--rotation-weight", default=1.0, show_default=True, type=click.FloatRange(min=0.0, min_open=True),
               help="Weight of the rotation dims in the flow loss (TrainConfig.rotation_weight).")
@@ -116,6 +119,8 @@ def pair(value: str, name: str) -> tuple[int, int]:
               help="The share of perception views taken along the approach (PerceptionConfig.rollout_share).")
 @click.option("--perception-grasp", default=0, show_default=True, type=click.IntRange(min=0),
               help="Grasp views, the hand moved off the part (PerceptionConfig.grasp_views).")
+@click.option("--perception-mouth", default=0, show_default=True, type=click.IntRange(min=0),
+              help="Mouth views, the port moved off the plug just above it (PerceptionConfig.mouth_views).")
 @click.option("--perception-keep", default=0, show_default=True, type=click.IntRange(min=0),
               help="Views per VLA training step kept in the goal loss (PerceptionConfig.keep_batch).")
 @click.option("--perception", "perception_path", default=None, type=click.Path(exists=True, dir_okay=False),
@@ -132,8 +137,8 @@ def pair(value: str, name: str) -> tuple[int, int]:
               help="Flow-noise temperatures to evaluate at (comma-separated; VLAPolicy.noise_scale).")
 @click.option("--threads", default=1, show_default=True, help="Torch threads for training.")
 @click.option("--workers", default=1, show_default=True, help="Processes for recording and evaluation.")
-def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, flow_samples, rotation_weight, goal_weight, perception_steps, perception_resets,
-         perception_rollout, perception_rollout_share, perception_grasp, perception_keep, perception_path, model_specs, episodes, full_episodes,
+def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, train_seed, flow_samples, rotation_weight, goal_weight, perception_steps, perception_resets,
+         perception_rollout, perception_rollout_share, perception_grasp, perception_mouth, perception_keep, perception_path, model_specs, episodes, full_episodes,
          approach_execute_steps, seed_set, noise_scales, threads, workers):
     demos, corpus = pair(demos, "--demos"), pair(corpus, "--corpus")
     perception_resets = pair(perception_resets, "--perception-resets")
@@ -155,12 +160,13 @@ def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, flow_sa
     try:  # the whole training config is checked before anything is recorded
         perception = PerceptionConfig(steps=perception_steps, resets_critical=perception_resets[0],
                                       resets_full=perception_resets[1], rollout_steps=perception_rollout,
-                                      rollout_share=perception_rollout_share, grasp_views=perception_grasp)
+                                      rollout_share=perception_rollout_share, grasp_views=perception_grasp,
+                                      mouth_views=perception_mouth)
         # the perception stage itself runs apart (its checkpoint is reused); the training keeps the views
         keep = PerceptionConfig(**{**perception.__dict__, "steps": 0, "keep_batch": perception_keep})
         cfg = PretrainConfig(tasks=(task,), use_corpus=use_corpus, model=VLAConfig.from_dict(model), threads=threads,
                              perception=keep,
-                             train=TrainConfig(steps=steps, lr=lr, flow_samples=flow_samples,
+                             train=TrainConfig(steps=steps, lr=lr, seed=train_seed, flow_samples=flow_samples,
                                                rotation_weight=rotation_weight, goal_weight=goal_weight, progress=False))
     except (TypeError, ValueError) as e:
         raise click.BadParameter(str(e), param_hint="--model / training options") from None
@@ -203,12 +209,13 @@ def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, flow_sa
         report, _ = run_pretrain(cfg, out / "demos", out / "vla.pt", corpus_root=out / "corpus",
                                  perception_path=perception_path, views=views)
         report["train_s"] = round(time.perf_counter() - t1, 1)
-        report["args"] = {"demos": demos, "corpus": corpus, "corpus_stride": corpus_stride, "model": model, "steps": steps, "lr": lr,
+        report["args"] = {"demos": demos, "corpus": corpus, "corpus_stride": corpus_stride, "model": model, "steps": steps, "lr": lr, "train_seed": train_seed,
                           "flow_samples": flow_samples, "rotation_weight": rotation_weight, "goal_weight": goal_weight,
                           "perception": str(perception_path) if perception_path else None,
                           "perception_steps": perception_steps, "perception_resets": perception_resets,
                           "perception_rollout": perception_rollout, "perception_rollout_share": perception_rollout_share,
-                          "perception_grasp": perception_grasp, "perception_keep": perception_keep}
+                          "perception_grasp": perception_grasp, "perception_mouth": perception_mouth,
+                          "perception_keep": perception_keep}
         (out / "train.json").write_text(json.dumps(report, indent=1))
     runs = [(setting, n, scale) for scale in scales for setting, n in (("critical", episodes), ("full", full_episodes)) if n > 0]
     for setting, n, scale in runs:

@@ -11,8 +11,10 @@ import torch
 from rlt.data.collect import episode_seeds
 from rlt.vla.model import VLA, VLAConfig
 from rlt.envs.registry import make_env
-from rlt.vla.perception import (GRASP_HEIGHTS, NEAR, PerceptionConfig, collect_views, goal_errors, goal_reading, grasp_views, load_perception, render_grasp_views,
+from rlt.vla.perception import (GRASP_HEIGHTS, MOUTH_HEIGHTS, NEAR, PerceptionConfig, collect_views, goal_errors, goal_reading,
+                                grasp_views, load_perception, mouth_views, move_opening, render_grasp_views, render_mouth_views,
                                 render_views, run_perception, train_perception, view_batches)
+from rlt.vla.recipes import PretrainConfig
 from rlt.vla.train import TrainConfig, pretrain
 
 torch.set_num_threads(1)
@@ -73,6 +75,44 @@ def test_grasp_views_move_the_hand_or_the_part_off_the_grasp_and_the_label_follo
     with pytest.raises(RuntimeError, match="only 0"):
         grasp_views(env, [], 1)
     env.close()
+
+
+def test_mouth_views_move_the_port_off_the_plug_and_the_label_follows():
+    """Mouth views: the operator stops just above the mouth (aligned by its funnel), the port is moved
+    sideways and turned, and the operator's goal moves with it: sideways toward the new mouth, and the
+    turn to the new yaw."""
+    env = make_env("ethernet", "critical", image_size=32, render=False)
+    seeds = [(s, s) for s in range(5_000_001, 5_000_010)]
+    moved = mouth_views(env, seeds, 3, max_yaw=0.0)  # moved sideways only
+    turned = mouth_views(env, seeds, 3)  # and turned
+    still = mouth_views(env, seeds, 3, max_offset=1e-9, max_yaw=0.0)  # the same states, nothing moved
+    assert moved["images"].shape == (3, 3, 32, 32, 3) and moved["goal"].shape == (3, 12)
+    assert 0.0 < env.plug_tip_in_port()[2] < MOUTH_HEIGHTS[1]  # the last "still" view: just above the mouth
+    # the same draws moved the port by (dx, dy) and turned it: the sideways goal and the yaw follow
+    rng = [np.random.default_rng(t) for _, t in seeds[:3]]
+    for r in rng:
+        r.uniform(*MOUTH_HEIGHTS)
+    shifts = np.array([r.uniform(-0.003, 0.003, 2) for r in rng])
+    np.testing.assert_allclose(moved["goal"][:, 6:8] - still["goal"][:, 6:8], shifts, atol=4e-4)
+    turns = np.array([r.uniform(-0.05, 0.05) for r in rng])
+    np.testing.assert_allclose(turned["goal"][:, 11] - still["goal"][:, 11], turns, atol=2e-3)
+    assert not np.array_equal(moved["images"], still["images"])
+    # the next reset puts the port back where its seed says
+    obs, _ = env.reset(seed=seeds[0][0])
+    xy = env.port_xy.copy()
+    move_opening(env, [0.002, 0.0], 0.01)
+    env.reset(seed=seeds[0][0])
+    np.testing.assert_allclose(env.port_xy, xy)
+    np.testing.assert_allclose(env.model.body_pos[env.model.body("port").id, :2], xy)
+    env.close()
+    a, b = render_mouth_views("ethernet", 2, 32), render_mouth_views("ethernet", 2, 32)
+    assert np.array_equal(a["images"], b["images"]) and np.array_equal(a["goal"], b["goal"])
+    with pytest.raises(ValueError, match="mouth views exist"):
+        render_mouth_views("charger", 1, 32)
+    with pytest.raises(ValueError, match="mouth_views"):
+        PretrainConfig(tasks=("charger",), perception=PerceptionConfig(mouth_views=2))
+    with pytest.raises(ValueError, match="mouth_offset"):
+        PerceptionConfig(mouth_offset=0.0)
 
 
 def test_collect_views_renders_the_same_views_on_several_processes():
@@ -198,8 +238,13 @@ def test_goal_reading_reports_error_and_correlation_per_band(tmp_path):
     save_vla(vla, tmp_path / "v.pt")
     out = tmp_path / "r.jsonl"
     result = CliRunner().invoke(load_benchmark("goal_reading").main,
-                                ["--vla", str(tmp_path / "v.pt"), "--grasp-views", "3", "--resets", "4", "--out", str(out)])
+                                ["--vla", str(tmp_path / "v.pt"), "--grasp-views", "3", "--resets", "4", "--mouth", "3",
+                                 "--out", str(out)])
     assert result.exit_code == 0, result.output
     row = json.loads(out.read_text())
     assert row["grasp_views"]["0-50 mm"]["views"] == 3
     assert row["critical_resets"]["views"] == 4 and {"x_mm", "y_mm", "rz_deg"} <= set(row["critical_resets"])
+    assert row["mouth_views"]["views"] == 3 and {"rz_deg", "0-20 mm"} <= set(row["mouth_views"])
+    bad = CliRunner().invoke(load_benchmark("goal_reading").main,
+                             ["--vla", str(tmp_path / "v.pt"), "--task", "charger", "--mouth", "3"])
+    assert bad.exit_code != 0 and "--mouth" in bad.output

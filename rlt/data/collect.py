@@ -30,7 +30,7 @@ from rlt.envs.registry import TASKS, env_class, make_env, make_teleop
 from rlt.envs.teleop import TeleopConfig
 
 LABELS = ("intended", "executed")  # which of the operator's actions a recorded frame holds
-PURPOSES = ("stats", "demos", "corpus", "perception", "relabel", "grasp_views")  # appended only: an index seeds a stream
+PURPOSES = ("stats", "demos", "corpus", "perception", "relabel", "grasp_views", "mouth_views")  # appended only: an index seeds a stream
 
 
 def check_recording_config(cfg, counts: tuple[str, ...]) -> None:

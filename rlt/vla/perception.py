@@ -53,6 +53,7 @@ from tqdm.auto import tqdm
 
 from rlt.data.collect import episode_seeds
 from rlt.envs.base import CAMERAS
+from rlt.envs.geometry import euler_to_quat
 from rlt.envs.registry import TASKS, make_env, make_teleop
 from rlt.utils import config_from_dict, set_seed
 from rlt.vla.model import GOAL_CLIP, GOAL_SCALE, VLA
@@ -74,6 +75,13 @@ class PerceptionConfig:
     # where only these views do (at the grasp), so the action training can forget the reading.
     # 0 = off; needs the goal loss on (train.goal_weight > 0)
     keep_batch: int = 0
+    # views per task just above the opening, the opening moved off the held part (`mouth_views`):
+    # where the insertion is decided the demos' labels hardly vary (the operator is aligned by
+    # then), and a VLA's goal head there read a small fraction of the offset (docs/findings.md,
+    # 2026-12-21, evening). Ethernet only for now.
+    mouth_views: int = 0
+    mouth_offset: float = 0.003  # m: the largest sideways move of the opening, along x and y
+    mouth_yaw: float = 0.05  # rad: the largest turn of the opening about its axis
     steps: int = 0  # optimizer steps on the goal loss; 0 = no perception pretraining
     batch_size: int = 64
     lr: float = 1e-3  # peak AdamW lr (linear warmup, cosine to min_lr_ratio * lr)
@@ -83,13 +91,17 @@ class PerceptionConfig:
     seed: int = 0  # seeds the views' stream and the data order
 
     def __post_init__(self):
-        for name in ("resets_critical", "resets_full", "rollout_steps", "grasp_views", "keep_batch", "steps"):
+        for name in ("resets_critical", "resets_full", "rollout_steps", "grasp_views", "mouth_views", "keep_batch", "steps"):
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
                 raise ValueError(f"PerceptionConfig.{name} must be an int >= 0, got {v!r}")
-        if (self.steps > 0 or self.keep_batch > 0) and self.resets_critical + self.resets_full + self.grasp_views == 0:
+        if (self.steps > 0 or self.keep_batch > 0) and self.resets_critical + self.resets_full + self.grasp_views + self.mouth_views == 0:
             raise ValueError("PerceptionConfig: steps > 0 or keep_batch > 0 needs views "
-                             "(resets_critical + resets_full + grasp_views > 0)")
+                             "(resets_critical + resets_full + grasp_views + mouth_views > 0)")
+        if not 0.0 < self.mouth_offset <= 0.01:
+            raise ValueError(f"PerceptionConfig.mouth_offset must be in (0, 0.01] m, got {self.mouth_offset!r}")
+        if not 0.0 <= self.mouth_yaw <= 0.3:
+            raise ValueError(f"PerceptionConfig.mouth_yaw must be in [0, 0.3] rad, got {self.mouth_yaw!r}")
         if not 0.0 < self.grasp_offset <= 0.05:
             raise ValueError(f"PerceptionConfig.grasp_offset must be in (0, 0.05] m, got {self.grasp_offset!r}")
         if not 0.0 <= self.rollout_share <= 1.0:
@@ -211,14 +223,86 @@ def render_grasp_views(task: str, n: int, image_size: int, seed: int = 0,
         env.close()
 
 
+MOUTH_HEIGHTS = (0.001, 0.012)  # m: mouth views stop with the plug tip this far above the mouth (drawn per view)
+MOUTH_TASKS = ("ethernet",)  # tasks with mouth views (`move_opening` knows how to move their opening)
+
+
+def move_opening(env, shift, turn: float) -> None:
+    """Move the Ethernet port by `shift` (world x, y; m) and turn it by `turn` (rad) about its
+    axis, the model and the env's own record of it (what the operator and task_state read) alike;
+    call mujoco.mj_forward before reading or rendering. The next reset places it anew."""
+    if env.task_name not in MOUTH_TASKS:
+        raise ValueError(f"move_opening knows {MOUTH_TASKS}, not {env.task_name!r}")
+    body = env.model.body("port").id
+    env.port_xy = np.asarray(env.port_xy, dtype=float) + np.asarray(shift, dtype=float)
+    env.port_yaw = float(env.port_yaw + turn)
+    env.model.body_pos[body, :2] = env.port_xy
+    env.model.body_quat[body] = euler_to_quat(0, 0, env.port_yaw)
+
+
+def mouth_views(env, seeds, n: int, max_offset: float = PerceptionConfig.mouth_offset,
+                max_yaw: float = PerceptionConfig.mouth_yaw) -> dict[str, Any]:
+    """`n` views of `env` (critical setting) just above the opening, one per (env_seed, teleop_seed)
+    of `seeds` that gets there: the operator drives from the critical reset until the plug's tip is
+    a height drawn in MOUTH_HEIGHTS above the mouth (by then it is aligned: its funnel), then the
+    opening is moved sideways by up to `max_offset` along x and y and turned by up to `max_yaw`
+    (`move_opening`), and the operator's goal offsets there are the label: the millimetres that
+    decide the insertion, which the demos' aligned approach never labels. Raises if `seeds` run
+    out first."""
+    images, goals, proprio = [], [], []
+    for env_seed, teleop_seed in seeds:
+        if len(goals) == n:
+            break
+        obs, _ = env.reset(seed=env_seed)
+        tel = make_teleop(env, seed=teleop_seed)
+        rng = np.random.default_rng(teleop_seed)
+        height, arrived = rng.uniform(*MOUTH_HEIGHTS), False
+        for _ in range(env.time_limit_steps):
+            if env.plug_tip_in_port()[2] < height:
+                arrived = True
+                break
+            obs, _, terminated, truncated, _ = env.step(tel.act(obs))
+            if terminated or truncated:
+                break
+        if not arrived:
+            continue
+        move_opening(env, rng.uniform(-max_offset, max_offset, 2), rng.uniform(-max_yaw, max_yaw))
+        mujoco.mj_forward(env.model, env.data)
+        tel.act()  # its command for the moved opening is the goal it would servo to
+        frame = env.render_cameras()
+        images.append(np.stack([frame[c] for c in CAMERAS]))
+        goals.append(tel.goal_offsets())
+        proprio.append(env.proprio())
+    if len(goals) < n:
+        raise RuntimeError(f"mouth_views: the operator got above the mouth in only {len(goals)} of the seeds, {n} asked")
+    return {"images": np.stack(images), "goal": np.stack(goals).astype(np.float32),
+            "proprio": np.stack(proprio).astype(np.float32), "instruction": env.instruction}
+
+
+def render_mouth_views(task: str, n: int, image_size: int, seed: int = 0, max_offset: float = PerceptionConfig.mouth_offset,
+                       max_yaw: float = PerceptionConfig.mouth_yaw) -> dict[str, Any]:
+    """`n` mouth views of `task` (`mouth_views`) on the "mouth_views" seed stream. Deterministic
+    given the arguments."""
+    if task not in MOUTH_TASKS:
+        raise ValueError(f"mouth views exist for {MOUTH_TASKS}, not {task!r}")
+    env = make_env(task, "critical", image_size=image_size, render=False)
+    try:
+        return mouth_views(env, episode_seeds(seed, task, "critical", "mouth_views", 2 * n + 10), n, max_offset, max_yaw)
+    finally:
+        env.close()
+
+
 def collect_views(tasks, cfg: PerceptionConfig, image_size: int, workers: int = 1) -> list[dict[str, Any]]:
     """Every task's views (one dict per task and kind of view: critical resets, full-task resets,
-    grasp views), in that order. With `workers` > 1 the kinds render in as many processes at
+    grasp views, mouth views), in that order. With `workers` > 1 the kinds render in as many processes at
     once (each kind is deterministic on its own, so the views are the same for any `workers`)."""
     jobs = [partial(render_views, task, setting, n, image_size, cfg.seed, cfg.rollout_steps, cfg.rollout_share)
             for task in tasks for setting, n in (("critical", cfg.resets_critical), ("full", cfg.resets_full)) if n > 0]
     if cfg.grasp_views:
         jobs += [partial(render_grasp_views, task, cfg.grasp_views, image_size, cfg.seed, cfg.grasp_offset)
+                 for task in tasks]
+    if cfg.mouth_views:
+        jobs += [partial(render_mouth_views, task, cfg.mouth_views, image_size, cfg.seed, cfg.mouth_offset, cfg.mouth_yaw)
                  for task in tasks]
     if workers <= 1 or len(jobs) <= 1:
         return [job() for job in jobs]
@@ -354,7 +438,8 @@ def run_perception(cfg: PerceptionConfig, model, tasks, out_path, held_out: int 
     """Perception-pretrain a fresh VLA of config `model` on `tasks`' views and save it (a VLA
     checkpoint whose expert is untrained) to `out_path`; returns a report with the goal head's
     held-out errors (`held_out` critical views per task, drawn as the training views on another seed
-    stream, and as many grasp views "TASK/grasp" when there are grasp views) before and after.
+    stream, and as many grasp views "TASK/grasp" and mouth views "TASK/mouth" when there are such
+    views) before and after.
     `views` are `collect_views(tasks, cfg, model.image_size)` when the caller has them already."""
     from rlt.vla.checkpoint import save_vla  # checkpoint imports the model only; keep this module light
 
@@ -367,6 +452,9 @@ def run_perception(cfg: PerceptionConfig, model, tasks, out_path, held_out: int 
     if cfg.grasp_views:  # and as many grasp views, where the hand is off the part
         tests.update({f"{task}/grasp": render_grasp_views(task, held_out, model.image_size, cfg.seed + 1, cfg.grasp_offset)
                       for task in tasks})
+    if cfg.mouth_views:  # and mouth views, the opening moved off the plug
+        tests.update({f"{task}/mouth": render_mouth_views(task, held_out, model.image_size, cfg.seed + 1, cfg.mouth_offset,
+                                                          cfg.mouth_yaw) for task in tasks})
     t_render = time.perf_counter() - t0
     set_seed(cfg.seed)
     vla = VLA(model)

@@ -24,7 +24,7 @@ from rlt.vla.checkpoint import save_vla
 from rlt.vla.dataset import ChunkDataset
 from rlt.vla.demos import load_training_episodes
 from rlt.vla.model import VLA, VLAConfig
-from rlt.vla.perception import PerceptionConfig, collect_views, load_perception, train_perception, view_batches
+from rlt.vla.perception import MOUTH_TASKS, PerceptionConfig, collect_views, load_perception, train_perception, view_batches
 from rlt.vla.train import TrainConfig, pretrain
 
 TASK_NAMES = ("ethernet", "charger", "screw", "zip_tie")
@@ -52,6 +52,9 @@ class PretrainConfig:
         if self.perception.keep_batch and not self.train.goal_weight > 0:
             raise ValueError("perception.keep_batch adds goal-loss batches: train.goal_weight must be > 0, "
                              f"got {self.train.goal_weight!r}")
+        no_mouth = [t for t in self.tasks if t not in MOUTH_TASKS]
+        if self.perception.mouth_views and no_mouth:
+            raise ValueError(f"perception.mouth_views: mouth views exist for {list(MOUTH_TASKS)}, not {no_mouth}")
         if self.model.goal_conditioning and not self.train.goal_weight > 0:  # pretrain() refuses it too, later
             raise ValueError("model.goal_conditioning needs the goal head trained: train.goal_weight must be > 0, "
                              f"got {self.train.goal_weight!r}")
