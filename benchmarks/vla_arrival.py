@@ -7,16 +7,20 @@ Runs critical-phase episodes on eval_base's first `--episodes` fixed seeds (the 
 runs it: re-planning every `--execute` steps at temperature 1; or the teleoperator, for reference)
 and records, per episode, the plug's offset from the opening when its tip first comes within
 `--height` mm above the mouth plane (`task_state()`'s tip_x, tip_y, tip_depth, yaw_error: the
-connector tasks, ethernet and charger), the peak contact force on the part, how the episode ended
-and where (the same offsets and depth at its last step: a timeout that hovers from one that presses).
+connector tasks, ethernet and charger; and how far the plug leans from upright), the peak contact
+force on the part, how the episode ended and where (the same offsets and depth at its last step: a
+timeout that hovers from one that presses).
 The success count alone does not say whether a lever sharpened the final alignment: this does.
 
 With `--reading` (a VLA only) it also asks whether the VLA arrives off because it misreads: at the
 arrival step its goal head reads the scene (the VLA's own observation, its own proprio, as it acts)
 and is compared with what a fresh operator would command from that state (`goal_offsets`, the
 head's training target; the charger's operator with no aim error of its own): the right hand's
-x / y error in mm and rz in deg. A head that reads to a fraction of the arrival offset leaves the
-miss to the actions; one whose error matches it says the cameras are read too coarsely.
+x / y error in mm and rz in deg, against that goal as the head was trained (from the drive target)
+and from the hand's measured pose (the geometry: a hand that presses or lags leaves its target by
+millimetres no camera shows), with the slope and correlation of prediction on each. A head that
+reads to a fraction of the arrival offset leaves the miss to the actions; one whose error matches
+it says the cameras are read too coarsely.
 """
 
 from __future__ import annotations
@@ -28,7 +32,9 @@ import click
 import numpy as np
 import torch
 
+from rlt.envs.geometry import quat_rotate
 from rlt.envs.registry import make_env, make_teleop
+from rlt.envs.scene import HAND_SIDES
 from rlt.eval.vla_eval import RenderOnReplan
 from rlt.rl.online import evaluation_seeds, with_images
 
@@ -51,10 +57,25 @@ def reading(env, obs, vla) -> dict:
         tel.aim_xy, tel.aim_yaw = np.zeros(2), 0.0
     tel.commands = tel.arm_commands(env)
     label = tel.goal_offsets()
-    err = pred - label
+    # The label is the command minus the drive target, which a hand that presses or lags leaves by
+    # millimetres and no camera shows; the same command measured from the hand itself is the geometry.
+    saved = env._target_pos.copy(), env._target_quat.copy()
+    for i, side in enumerate(HAND_SIDES):
+        env._target_pos[i], env._target_quat[i] = env.hand_pose(side)
+    geometry = tel.goal_offsets()
+    env._target_pos[:], env._target_quat[:] = saved
+    err, err_geom = pred - label, pred - geometry
+    mm = lambda v: [round(1e3 * float(v[j]), 2) for j in (RIGHT_X, RIGHT_Y)]
     return {"x_mm": 1e3 * float(err[RIGHT_X]), "y_mm": 1e3 * float(err[RIGHT_Y]), "rz_deg": float(np.degrees(err[RIGHT_RZ])),
-            "label_mm": [round(1e3 * float(label[j]), 2) for j in (RIGHT_X, RIGHT_Y)],
-            "pred_mm": [round(1e3 * float(pred[j]), 2) for j in (RIGHT_X, RIGHT_Y)]}
+            "geometry_x_mm": 1e3 * float(err_geom[RIGHT_X]), "geometry_y_mm": 1e3 * float(err_geom[RIGHT_Y]),
+            "label_mm": mm(label), "geometry_mm": mm(geometry), "pred_mm": mm(pred)}
+
+
+def tilt_deg(env) -> float:
+    """How far the plug leans from upright (deg): the critical reset holds it tilted by up to 0.05
+    rad on each axis, and the operator straightens it on the way down."""
+    z = quat_rotate(env.body_quat("plug"), [0.0, 0.0, 1.0])
+    return float(np.degrees(np.arccos(np.clip(z[2], -1.0, 1.0))))
 
 
 def run(env, policy, seed: int, height: float, vla=None) -> dict:
@@ -69,7 +90,7 @@ def run(env, policy, seed: int, height: float, vla=None) -> dict:
         s = env.task_state()
         if arrival is None and s["tip_depth"] > -height:
             arrival = {"step": env.step_count, "lateral_mm": 1e3 * float(np.hypot(s["tip_x"], s["tip_y"])),
-                       "yaw_deg": float(np.degrees(s["yaw_error"]))}
+                       "yaw_deg": float(np.degrees(s["yaw_error"])), "tilt_deg": tilt_deg(env)}
             if vla is not None and not done:
                 arrival["reading"] = reading(env, obs, vla)
     outcome = "success" if info["success"] else (info["failure_reason"] or "timeout")
@@ -114,7 +135,8 @@ def main(task, vla_path, operator, episodes, execute, height, reading, json_out)
         for seed in evaluation_seeds("critical", episodes):
             rows.append(run(env, policy, seed, height / 1e3, vla if reading else None))
             a = rows[-1]["arrival"]
-            where = "never arrived" if a is None else f"step {a['step']:3d}  {a['lateral_mm']:4.1f} mm  {a['yaw_deg']:+5.1f} deg"
+            where = ("never arrived" if a is None else
+                     f"step {a['step']:3d}  {a['lateral_mm']:4.1f} mm  {a['yaw_deg']:+5.1f} deg  tilt {a['tilt_deg']:3.1f} deg")
             if a is not None and "reading" in a:
                 r = a["reading"]
                 where += f"  (reads {r['x_mm']:+4.1f} / {r['y_mm']:+4.1f} mm {r['rz_deg']:+4.1f} deg off)"
@@ -125,16 +147,24 @@ def main(task, vla_path, operator, episodes, execute, height, reading, json_out)
     arrived = [r["arrival"] for r in rows if r["arrival"] is not None]
     lat = np.array([a["lateral_mm"] for a in arrived])
     yaw = np.abs([a["yaw_deg"] for a in arrived])
+    tilt = np.array([a["tilt_deg"] for a in arrived])
     ends = collections.Counter(r["outcome"] for r in rows)
     print(f"{'operator' if operator else vla_path} on {task}, {episodes} episodes, CPU {torch.backends.cpu.get_cpu_capability()}")
     print(f"  ends: {dict(ends.most_common())}")
     if arrived:
         q = lambda x: " / ".join(f"{v:.1f}" for v in np.percentile(x, [25, 50, 75]))
-        print(f"  arrived {len(arrived)}/{episodes}: lateral mm (25/50/75 %) {q(lat)}, |yaw| deg {q(yaw)}")
+        print(f"  arrived {len(arrived)}/{episodes}: lateral mm (25/50/75 %) {q(lat)}, |yaw| deg {q(yaw)}, tilt deg {q(tilt)}")
         read = [a["reading"] for a in arrived if "reading" in a]
         if read:
             print(f"  goal head at arrival, |error| (25/50/75 %): x mm {q(np.abs([r['x_mm'] for r in read]))}, "
-                  f"y mm {q(np.abs([r['y_mm'] for r in read]))}, rz deg {q(np.abs([r['rz_deg'] for r in read]))}")
+                  f"y mm {q(np.abs([r['y_mm'] for r in read]))}, rz deg {q(np.abs([r['rz_deg'] for r in read]))}; "
+                  f"against the goal from the hand itself: x mm {q(np.abs([r['geometry_x_mm'] for r in read]))}, "
+                  f"y mm {q(np.abs([r['geometry_y_mm'] for r in read]))}")
+            lab, geo, pred = (np.array([r[k] for r in read]) for k in ("label_mm", "geometry_mm", "pred_mm"))
+            if len(read) > 2:
+                print("  prediction against label / geometry, slope (corr): "
+                      + ", ".join(f"{n} {np.polyfit(t[:, j], pred[:, j], 1)[0]:.2f} ({np.corrcoef(t[:, j], pred[:, j])[0, 1]:.2f})"
+                                  for t in (lab, geo) for j, n in enumerate("xy")))
     if json_out:
         with open(json_out, "w") as f:
             json.dump(rows, f, indent=1)
