@@ -173,41 +173,54 @@ def approach_until(env, tel, obs, side: str, body: str, height: float):
     return None
 
 
-def grasp_views(env, seeds, n: int, max_offset: float = PerceptionConfig.grasp_offset,
-                move: str = "hand") -> dict[str, Any]:
-    """`n` views of `env` (full-task setting) just before a grasp, one per (env_seed, teleop_seed)
-    of `seeds` that gets there: the operator drives until its hand is over a graspable part and a
-    height drawn in GRASP_HEIGHTS above it, then the hand and its drive target (`move` "hand": the
-    part stays on its stand, so only the hand-part relation says where it is) or the part ("part")
-    are moved sideways by up to `max_offset` along x and y, and the operator's goal offsets there
-    are the label. Raises if `seeds` run out first."""
-    if move not in ("hand", "part"):
-        raise ValueError(f"move must be 'hand' or 'part', got {move!r}")
+def views_after(env, seeds, n: int, place, what: str) -> dict[str, Any]:
+    """`n` views of `env`, one per (env_seed, teleop_seed) of `seeds` for which `place(env, tel, obs,
+    rng)` gets there (it drives the operator `tel` from the reset and moves something off its path;
+    False if it never got there): the cameras, proprio and the operator's goal offsets in the moved
+    state, its command there being the goal it would servo to. Raises (naming `what`) if `seeds` run
+    out first."""
     images, goals, proprio = [], [], []
     for env_seed, teleop_seed in seeds:
         if len(goals) == n:
             break
         obs, _ = env.reset(seed=env_seed)
         tel = make_teleop(env, seed=teleop_seed)
-        rng = np.random.default_rng(teleop_seed)
-        part = env.graspables[int(rng.integers(len(env.graspables)))]
-        if approach_until(env, tel, obs, part.side, part.body, rng.uniform(*GRASP_HEIGHTS)) is None:
+        if not place(env, tel, obs, np.random.default_rng(teleop_seed)):
             continue
-        shift = rng.uniform(-max_offset, max_offset, 2)
-        if move == "hand":
-            env.shift_hand(part.side, shift)
-        else:
-            env.shift_body(part.body, shift)
         mujoco.mj_forward(env.model, env.data)
-        tel.act()  # its command for the moved state is the goal it would servo to
+        tel.act()
         frame = env.render_cameras()
         images.append(np.stack([frame[c] for c in CAMERAS]))
         goals.append(tel.goal_offsets())
         proprio.append(env.proprio())
     if len(goals) < n:
-        raise RuntimeError(f"grasp_views: the operator got over the part in only {len(goals)} of the seeds, {n} asked")
+        raise RuntimeError(f"{what} in only {len(goals)} of the seeds, {n} asked")
     return {"images": np.stack(images), "goal": np.stack(goals).astype(np.float32),
             "proprio": np.stack(proprio).astype(np.float32), "instruction": env.instruction}
+
+
+def grasp_views(env, seeds, n: int, max_offset: float = PerceptionConfig.grasp_offset,
+                move: str = "hand") -> dict[str, Any]:
+    """`n` views of `env` (full-task setting) just before a grasp (`views_after`): the operator
+    drives until its hand is over a graspable part and a height drawn in GRASP_HEIGHTS above it,
+    then the hand and its drive target (`move` "hand": the part stays on its stand, so only the
+    hand-part relation says where it is) or the part ("part") are moved sideways by up to
+    `max_offset` along x and y, and the operator's goal offsets there are the label."""
+    if move not in ("hand", "part"):
+        raise ValueError(f"move must be 'hand' or 'part', got {move!r}")
+
+    def place(env, tel, obs, rng) -> bool:
+        part = env.graspables[int(rng.integers(len(env.graspables)))]
+        if approach_until(env, tel, obs, part.side, part.body, rng.uniform(*GRASP_HEIGHTS)) is None:
+            return False
+        shift = rng.uniform(-max_offset, max_offset, 2)
+        if move == "hand":
+            env.shift_hand(part.side, shift)
+        else:
+            env.shift_body(part.body, shift)
+        return True
+
+    return views_after(env, seeds, n, place, "grasp_views: the operator got over the part")
 
 
 def render_grasp_views(task: str, n: int, image_size: int, seed: int = 0,
@@ -242,41 +255,25 @@ def move_opening(env, shift, turn: float) -> None:
 
 def mouth_views(env, seeds, n: int, max_offset: float = PerceptionConfig.mouth_offset,
                 max_yaw: float = PerceptionConfig.mouth_yaw) -> dict[str, Any]:
-    """`n` views of `env` (critical setting) just above the opening, one per (env_seed, teleop_seed)
-    of `seeds` that gets there: the operator drives from the critical reset until the plug's tip is
-    a height drawn in MOUTH_HEIGHTS above the mouth (by then it is aligned: its funnel), then the
-    opening is moved sideways by up to `max_offset` along x and y and turned by up to `max_yaw`
-    (`move_opening`), and the operator's goal offsets there are the label: the millimetres that
-    decide the insertion, which the demos' aligned approach never labels. Raises if `seeds` run
-    out first."""
-    images, goals, proprio = [], [], []
-    for env_seed, teleop_seed in seeds:
-        if len(goals) == n:
-            break
-        obs, _ = env.reset(seed=env_seed)
-        tel = make_teleop(env, seed=teleop_seed)
-        rng = np.random.default_rng(teleop_seed)
-        height, arrived = rng.uniform(*MOUTH_HEIGHTS), False
+    """`n` views of `env` (critical setting) just above the opening (`views_after`): the operator
+    drives from the critical reset until the plug's tip is a height drawn in MOUTH_HEIGHTS above the
+    mouth (by then it is aligned: its funnel), then the opening is moved sideways by up to
+    `max_offset` along x and y and turned by up to `max_yaw` (`move_opening`), and the operator's
+    goal offsets there are the label: the millimetres that decide the insertion, which the demos'
+    aligned approach never labels."""
+
+    def place(env, tel, obs, rng) -> bool:
+        height = rng.uniform(*MOUTH_HEIGHTS)
         for _ in range(env.time_limit_steps):
             if env.plug_tip_in_port()[2] < height:
-                arrived = True
-                break
+                move_opening(env, rng.uniform(-max_offset, max_offset, 2), rng.uniform(-max_yaw, max_yaw))
+                return True
             obs, _, terminated, truncated, _ = env.step(tel.act(obs))
             if terminated or truncated:
-                break
-        if not arrived:
-            continue
-        move_opening(env, rng.uniform(-max_offset, max_offset, 2), rng.uniform(-max_yaw, max_yaw))
-        mujoco.mj_forward(env.model, env.data)
-        tel.act()  # its command for the moved opening is the goal it would servo to
-        frame = env.render_cameras()
-        images.append(np.stack([frame[c] for c in CAMERAS]))
-        goals.append(tel.goal_offsets())
-        proprio.append(env.proprio())
-    if len(goals) < n:
-        raise RuntimeError(f"mouth_views: the operator got above the mouth in only {len(goals)} of the seeds, {n} asked")
-    return {"images": np.stack(images), "goal": np.stack(goals).astype(np.float32),
-            "proprio": np.stack(proprio).astype(np.float32), "instruction": env.instruction}
+                return False
+        return False
+
+    return views_after(env, seeds, n, place, "mouth_views: the operator got above the mouth")
 
 
 def render_mouth_views(task: str, n: int, image_size: int, seed: int = 0, max_offset: float = PerceptionConfig.mouth_offset,
