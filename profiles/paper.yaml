@@ -8,10 +8,13 @@ generate_corpus: {episodes_critical: 500, episodes_full: 125}
 # on the charger it did not help (11 -> 4 of 100); not yet measured for the four-task generalist.
 # Its full-task views: single-task Ethernet with 2000 of them and 200 full-task corpus episodes at 5000
 # steps still never grasped (0/20 handed over; docs/findings.md, 2026-12-21); kept for the longer run.
+# Grasp views (the hand moved off the part before the grasp), kept in the goal loss through the VLA's
+# training (keep_batch): single-task Ethernet from scratch 23/100 critical and 22/100 full-task
+# handoffs against 3/50 and 11/50 without keeping (docs/findings.md, 2026-12-21, afternoon).
 pretrain_vla:
   train: {steps: 30000, goal_weight: 1.0}
   model: {goal_conditioning: true}
-  perception: {steps: 10000, resets_critical: 6000, resets_full: 1000}
+  perception: {steps: 10000, resets_critical: 6000, resets_full: 1000, grasp_views: 3000, keep_batch: 16}
 finetune_vla: {train: {steps: 5000, alpha: 1.0}}  # the paper fine-tunes the VLA with its RL token
 eval_base: {episodes_full: 50}
 train_online:
