@@ -77,8 +77,8 @@ class PerceptionConfig:
     keep_batch: int = 0
     # views per task just above the opening, the opening moved off the held part (`mouth_views`):
     # where the insertion is decided the demos' labels hardly vary (the operator is aligned by
-    # then), and a VLA's goal head there read a small fraction of the offset (docs/findings.md,
-    # 2026-12-21, evening). Ethernet only for now.
+    # then): perception on reset views alone read these views to 7 mm in y and 3 deg, with them
+    # to 0.5 mm and 0.5 deg (docs/findings.md, 2026-12-21, evening). Ethernet only for now.
     mouth_views: int = 0
     mouth_offset: float = 0.003  # m: the largest sideways move of the opening, along x and y
     mouth_yaw: float = 0.05  # rad: the largest turn of the opening about its axis
