@@ -34,24 +34,20 @@ import torch
 
 from rlt.envs.geometry import quat_rotate
 from rlt.envs.registry import make_env, make_teleop
-from rlt.envs.scene import HAND_SIDES
 from rlt.eval.vla_eval import RenderOnReplan
 from rlt.rl.online import evaluation_seeds, with_images
 
 KEYS = ("tip_x", "tip_y", "tip_depth", "yaw_error")
 
 
-RIGHT_X, RIGHT_Y, RIGHT_RZ = 6, 7, 11  # the right arm's x, y, rz among the 12 goal offsets
-
-
 @torch.no_grad()
 def reading(env, obs, vla) -> dict:
     """The VLA's goal head on this observation against a fresh operator's goal offsets here: the
     right hand's errors (x / y mm, rz deg) and both values."""
+    from rlt.vla.perception import RIGHT_RZ, RIGHT_X, RIGHT_Y, read_goal
     from rlt.vla.policy import obs_to_batch
 
-    batch = obs_to_batch(with_images(env, obs), env.instruction)
-    pred = (vla.predict_goal(vla.embed(batch), vla._valid(batch)) / vla.goal_scale)[0].numpy()
+    pred = read_goal(vla, obs_to_batch(with_images(env, obs), env.instruction))[0].numpy()
     tel = make_teleop(env)
     if hasattr(tel, "aim_xy"):  # the charger's operator aims with an error of its own: none here
         tel.aim_xy, tel.aim_yaw = np.zeros(2), 0.0
@@ -59,11 +55,8 @@ def reading(env, obs, vla) -> dict:
     label = tel.goal_offsets()
     # The label is the command minus the drive target, which a hand that presses or lags leaves by
     # millimetres and no camera shows; the same command measured from the hand itself is the geometry.
-    saved = env._target_pos.copy(), env._target_quat.copy()
-    for i, side in enumerate(HAND_SIDES):
-        env._target_pos[i], env._target_quat[i] = env.hand_pose(side)
-    geometry = tel.goal_offsets()
-    env._target_pos[:], env._target_quat[:] = saved
+    geometry = label.copy()
+    geometry[RIGHT_X:RIGHT_X + 3] += env.target_pose("right")[0] - env.hand_pose("right")[0]
     err, err_geom = pred - label, pred - geometry
     mm = lambda v: [round(1e3 * float(v[j]), 2) for j in (RIGHT_X, RIGHT_Y)]
     return {"x_mm": 1e3 * float(err[RIGHT_X]), "y_mm": 1e3 * float(err[RIGHT_Y]), "rz_deg": float(np.degrees(err[RIGHT_RZ])),

@@ -82,5 +82,12 @@ def test_arrival_reads_the_goal_head_against_the_operator(tmp_path, monkeypatch)
     monkeypatch.setattr(vla, "predict_goal", lambda z, valid: label * vla.goal_scale)
     exact = arrival.reading(env, obs, vla)
     assert max(abs(exact["x_mm"]), abs(exact["y_mm"]), abs(exact["rz_deg"])) < 1e-3, exact
+    # from the hand itself, the reading is off by the hand's lag behind its drive target
+    env.step(np.full(14, 0.5, np.float32))
+    lagged = arrival.reading(env, obs, vla)
+    lag = 1e3 * (env.hand_pose("right")[0] - env.target_pose("right")[0])
+    assert abs(lag[0]) > 0.1
+    np.testing.assert_allclose([lagged["geometry_x_mm"] - lagged["x_mm"], lagged["geometry_y_mm"] - lagged["y_mm"]],
+                               lag[:2], atol=1e-3)
     bad = CliRunner().invoke(arrival.main, ["--operator", "--reading"])
     assert bad.exit_code != 0 and "--reading" in bad.output

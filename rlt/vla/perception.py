@@ -373,6 +373,13 @@ def view_batches(vla: VLA, views: list[dict[str, Any]], batch_size: int, seed: i
 
 
 @torch.no_grad()
+def read_goal(vla: VLA, batch: dict[str, Any]) -> torch.Tensor:
+    """The goal head's (B, 12) reading of a VLA batch, in the labels' units (the head predicts them
+    scaled by `goal_scale`)."""
+    return vla.predict_goal(vla.embed(batch), vla._valid(batch)) / vla.goal_scale
+
+
+@torch.no_grad()
 def goal_predictions(vla: VLA, views: dict[str, Any], own_proprio: bool = False) -> np.ndarray:
     """The goal head's (n, 12) predictions on `views` (one task and setting), in the labels' units,
     with proprio held at the mean (as trained here) or, `own_proprio`, the views' own."""
@@ -380,9 +387,8 @@ def goal_predictions(vla: VLA, views: dict[str, Any], own_proprio: bool = False)
     vla.eval()
     preds = []
     for s in range(0, len(views["goal"]), 128):
-        batch = _batch(vla, [views], [(0, i) for i in range(s, min(s + 128, len(views["goal"])))], own_proprio)
-        z = vla.embed(batch)
-        preds.append(vla.predict_goal(z, vla._valid(batch)) / vla.goal_scale)
+        preds.append(read_goal(vla, _batch(vla, [views], [(0, i) for i in range(s, min(s + 128, len(views["goal"])))],
+                                           own_proprio)))
     vla.train(was)
     return torch.cat(preds).numpy()
 
