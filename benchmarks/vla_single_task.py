@@ -135,11 +135,14 @@ def pair(value: str, name: str) -> tuple[int, int]:
               help="Evaluation seeds: eval_base's (report) or the range no reported number uses (tuning).")
 @click.option("--noise-scales", default="1", show_default=True,
               help="Flow-noise temperatures to evaluate at (comma-separated; VLAPolicy.noise_scale).")
+@click.option("--ema-decay", type=click.FloatRange(0, 1, max_open=True), default=0.0, show_default=True,
+              help="TrainConfig.ema_decay: vla.pt holds the weights' moving average, vla_raw.pt the last "
+                   "step's, and both are evaluated (0 = off).")
 @click.option("--threads", default=1, show_default=True, help="Torch threads for training.")
 @click.option("--workers", default=1, show_default=True, help="Processes for recording and evaluation.")
 def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, train_seed, flow_samples, rotation_weight, goal_weight, perception_steps, perception_resets,
          perception_rollout, perception_rollout_share, perception_grasp, perception_mouth, perception_keep, perception_path, model_specs, episodes, full_episodes,
-         approach_execute_steps, seed_set, noise_scales, threads, workers):
+         approach_execute_steps, seed_set, noise_scales, ema_decay, threads, workers):
     demos, corpus = pair(demos, "--demos"), pair(corpus, "--corpus")
     perception_resets = pair(perception_resets, "--perception-resets")
     if perception_steps and perception_path:
@@ -167,7 +170,8 @@ def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, train_s
         cfg = PretrainConfig(tasks=(task,), use_corpus=use_corpus, model=VLAConfig.from_dict(model), threads=threads,
                              perception=keep,
                              train=TrainConfig(steps=steps, lr=lr, seed=train_seed, flow_samples=flow_samples,
-                                               rotation_weight=rotation_weight, goal_weight=goal_weight, progress=False))
+                                               rotation_weight=rotation_weight, goal_weight=goal_weight, ema_decay=ema_decay,
+                                               progress=False))
     except (TypeError, ValueError) as e:
         raise click.BadParameter(str(e), param_hint="--model / training options") from None
     out = Path(out)
@@ -207,7 +211,8 @@ def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, train_s
         report = trained
     else:
         report, _ = run_pretrain(cfg, out / "demos", out / "vla.pt", corpus_root=out / "corpus",
-                                 perception_path=perception_path, views=views)
+                                 perception_path=perception_path, views=views,
+                                 raw_path=out / "vla_raw.pt" if ema_decay > 0 else None)
         report["train_s"] = round(time.perf_counter() - t1, 1)
         report["args"] = {"demos": demos, "corpus": corpus, "corpus_stride": corpus_stride, "model": model, "steps": steps, "lr": lr, "train_seed": train_seed,
                           "flow_samples": flow_samples, "rotation_weight": rotation_weight, "goal_weight": goal_weight,
@@ -215,15 +220,18 @@ def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, train_s
                           "perception_steps": perception_steps, "perception_resets": perception_resets,
                           "perception_rollout": perception_rollout, "perception_rollout_share": perception_rollout_share,
                           "perception_grasp": perception_grasp, "perception_mouth": perception_mouth,
-                          "perception_keep": perception_keep}
+                          "perception_keep": perception_keep, "ema_decay": ema_decay}
         (out / "train.json").write_text(json.dumps(report, indent=1))
-    runs = [(setting, n, scale) for scale in scales for setting, n in (("critical", episodes), ("full", full_episodes)) if n > 0]
-    for setting, n, scale in runs:
+    weights = ["vla.pt"] + (["vla_raw.pt"] if (out / "vla_raw.pt").exists() else [])
+    runs = [(setting, n, scale, w) for w in weights for scale in scales
+            for setting, n in (("critical", episodes), ("full", full_episodes)) if n > 0]
+    for setting, n, scale, w in runs:
         t2 = time.perf_counter()
-        rows = evaluate_vla(str(out / "vla.pt"), task, setting, n, workers=workers, noise_scale=scale, seed_set=seed_set,
+        rows = evaluate_vla(str(out / w), task, setting, n, workers=workers, noise_scale=scale, seed_set=seed_set,
                             approach_execute_steps=approach_execute_steps)
         ends = collections.Counter(r["outcome"] for r in rows)
         result = {"task": task, **report["args"], "frames": report["frames"], "loss_final": report["loss_final"],
+                  "weights": "raw" if w == "vla_raw.pt" else ("ema" if report["args"].get("ema_decay") else "raw"),
                   "setting": setting, "seed_set": seed_set, "noise_scale": scale,
                   "approach_execute_steps": approach_execute_steps or 10, "success": ends["success"], "episodes": n,
                   "ends": dict(ends.most_common()), "handed_over": sum(r["handed_over"] for r in rows),

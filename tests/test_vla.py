@@ -118,6 +118,26 @@ def test_training_is_deterministic_and_schedule_sized_to_steps():
     assert h1["lr"][-1] == pytest.approx(cfg.lr * cfg.min_lr_ratio)
 
 
+def test_ema_weights_average_the_steps_and_leave_training_unchanged():
+    rng = np.random.default_rng(0)
+    ds = ChunkDataset([episode(rng), episode(rng, instruction="install the screw")])
+    cfg = quiet(steps=4, batch_size=4, log_every=2)
+    plain, averaged, raw = tiny_vla(), tiny_vla(), {}
+    start = {k: v.clone() for k, v in averaged.state_dict().items()}
+    h_plain = pretrain(plain, ds, cfg)
+    h_ema = pretrain(averaged, ds, quiet(steps=4, batch_size=4, log_every=2, ema_decay=0.999), raw_weights=raw)
+    assert h_plain == h_ema  # the average never feeds back into training
+    last = plain.state_dict()
+    assert raw.keys() == last.keys() and all(torch.equal(raw[k], last[k]) for k in last)
+    name = "expert.action_out.weight" if "expert.action_out.weight" in last else next(
+        n for n, p in plain.named_parameters() if p.dim() == 2)
+    ema = averaged.state_dict()[name]
+    # the decay ramps from 0.1 ((1 + step) / (10 + step)): the average is neither the start nor the last step
+    assert not torch.equal(ema, last[name]) and not torch.equal(ema, start[name])
+    with pytest.raises(ValueError, match="TrainConfig.ema_decay"):
+        TrainConfig(ema_decay=1.0)
+
+
 def test_save_load_round_trip_is_bit_identical(tmp_path):
     vla = tiny_vla()
     vla.set_normalization(np.full(28, 0.5), np.full(28, 2.0), np.full(14, 0.1), np.full(14, 0.3))

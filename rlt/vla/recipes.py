@@ -67,14 +67,15 @@ def loss_summary(history: dict, key: str) -> dict:
 
 def run_pretrain(cfg: PretrainConfig, demo_root: Path | str, out_path: Path | str,
                  corpus_root: Path | str | None = None, perception_path: Path | str | None = None,
-                 views: list | None = None) -> tuple[dict, dict]:
+                 views: list | None = None, raw_path: Path | str | None = None) -> tuple[dict, dict]:
     """Pretrain one generalist VLA on all `cfg.tasks` demos (and corpus, from `corpus_root`, if
     `cfg.use_corpus`); returns (report, history). With `cfg.perception` enabled its backbone and goal
     head are first perception-pretrained on the tasks' views; `perception_path` starts from
     such weights made elsewhere instead (rlt.vla.perception.run_perception). With
     `cfg.perception.keep_batch` the views stay in the goal loss of the VLA's training; `views` are
     `collect_views` of `cfg.perception` when the caller rendered them already (else they are
-    rendered here, when needed)."""
+    rendered here, when needed). With `cfg.train.ema_decay` the VLA saved is the weights' moving
+    average; `raw_path` also saves the last step's weights there (to compare the two)."""
     if cfg.use_corpus and corpus_root is None:
         raise ValueError("use_corpus is set but no corpus_root was given")
     torch.set_num_threads(cfg.threads)
@@ -100,9 +101,18 @@ def run_pretrain(cfg: PretrainConfig, demo_root: Path | str, out_path: Path | st
             perception.update(perception_steps=cfg.perception.steps, perception_goal_loss_final=p_hist["goal_loss"][-1])
         perception["perception_seconds"] = round(time.perf_counter() - t1, 1)
     keep = view_batches(vla, views, cfg.perception.keep_batch, cfg.perception.seed) if cfg.perception.keep_batch else None
-    history = pretrain(vla, dataset, cfg.train, goal_batches=keep)
-    h = save_vla(vla, out_path, meta={"stage": "pretrain_vla", "tasks": list(cfg.tasks), "corpus": cfg.use_corpus,
-                                      "perception": str(perception_path) if perception_path is not None else None})
+    raw = {} if raw_path is not None and cfg.train.ema_decay > 0 else None
+    history = pretrain(vla, dataset, cfg.train, goal_batches=keep, raw_weights=raw)
+    meta = {"stage": "pretrain_vla", "tasks": list(cfg.tasks), "corpus": cfg.use_corpus,
+            "perception": str(perception_path) if perception_path is not None else None}
+    if raw is not None:
+        ema_weights = {k: v.clone() for k, v in vla.state_dict().items()}
+        vla.load_state_dict(raw)
+        save_vla(vla, raw_path, meta={**meta, "weights": "raw"})
+        vla.load_state_dict(ema_weights)
+    if cfg.train.ema_decay > 0:
+        meta["weights"] = f"ema {cfg.train.ema_decay}"
+    h = save_vla(vla, out_path, meta=meta)
     report = {"vla_hash": h, "tasks": list(cfg.tasks), "episodes": len(episodes), "demo_episodes": n_demo,
               "corpus_episodes": len(episodes) - n_demo, "frames": len(dataset),
               "params": num_params(vla), "steps": cfg.train.steps, **loss_summary(history, "loss"), **perception,

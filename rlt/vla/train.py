@@ -52,6 +52,11 @@ class TrainConfig:
     # the plain flow loss. The expert fit the plug's rotation last and from proprio (docs/findings.md,
     # issue 18); 5x did not make it read the cameras (2026-12-20): kept for the measurement.
     rotation_weight: float = 1.0
+    # pretrain only: the VLA it returns holds an exponential moving average of its weights with this
+    # decay (0 = off, the last step's weights), the average flow and diffusion policies act with
+    # (openpi's pi0 configs: 0.99; Diffusion Policy's). The decay ramps up from 0 ((1 + step) /
+    # (10 + step), capped) so the average does not start from the random initial weights.
+    ema_decay: float = 0.0
     seed: int = 0  # seeds data order and all training noise
     log_every: int = 50  # history row every this many steps (and at the last step)
     progress: bool = True  # show a tqdm progress bar
@@ -64,7 +69,7 @@ class TrainConfig:
         for name in ("lr", "rl_token_lr"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"TrainConfig.{name} must be > 0, got {getattr(self, name)!r}")
-        for name, lo, hi in (("warmup_frac", 0.0, 1.0), ("min_lr_ratio", 0.0, 1.0)):
+        for name, lo, hi in (("warmup_frac", 0.0, 1.0), ("min_lr_ratio", 0.0, 1.0), ("ema_decay", 0.0, 1.0)):
             v = getattr(self, name)
             if not lo <= v < hi:
                 raise ValueError(f"TrainConfig.{name} must be in [{lo}, {hi}), got {v!r}")
@@ -146,6 +151,28 @@ def clip_grad(module: torch.nn.Module, max_norm: float) -> float:
     return float(torch.linalg.vector_norm(torch.stack([p.grad.norm() for p in params])))
 
 
+class WeightEMA:
+    """Exponential moving average of a module's floating-point parameters (buffers are not averaged:
+    the VLA's are its normalization statistics and constants, set before training)."""
+
+    def __init__(self, module: torch.nn.Module, decay: float):
+        self.decay = decay
+        self.avg = {n: p.detach().clone() for n, p in module.named_parameters() if p.is_floating_point()}
+
+    @torch.no_grad()
+    def update(self, module: torch.nn.Module, step: int):
+        d = min(self.decay, (1 + step) / (10 + step))
+        for n, p in module.named_parameters():
+            if n in self.avg:
+                self.avg[n].lerp_(p.detach(), 1.0 - d)
+
+    @torch.no_grad()
+    def copy_to(self, module: torch.nn.Module):
+        for n, p in module.named_parameters():
+            if n in self.avg:
+                p.copy_(self.avg[n])
+
+
 class HistoryLogger:
     """Loss history: the mean of each key over every `cfg.log_every` steps (and the last step)."""
 
@@ -167,7 +194,8 @@ class HistoryLogger:
 
 
 def pretrain(vla: VLA, dataset: ChunkDataset, cfg: TrainConfig, fit_normalization: bool = True,
-             goal_batches: Iterator[dict[str, Any]] | None = None) -> dict[str, list]:
+             goal_batches: Iterator[dict[str, Any]] | None = None,
+             raw_weights: dict[str, torch.Tensor] | None = None) -> dict[str, list]:
     """Train the VLA on L_vla (flow matching) over `dataset` (all tasks' demos, language-conditioned).
 
     `fit_normalization` sets the VLA's proprio/action statistics from the dataset first.
@@ -195,6 +223,7 @@ def pretrain(vla: VLA, dataset: ChunkDataset, cfg: TrainConfig, fit_normalizatio
     if cfg.rotation_weight != 1.0:
         dim_weights = torch.ones(vla.config.action_dim)
         dim_weights[list(ROTATION_DIMS)] = cfg.rotation_weight
+    ema = WeightEMA(vla, cfg.ema_decay) if cfg.ema_decay > 0 else None
     for step in bar:
         f = lr_factor(step, cfg)
         for g in opt.param_groups:
@@ -209,5 +238,11 @@ def pretrain(vla: VLA, dataset: ChunkDataset, cfg: TrainConfig, fit_normalizatio
         (loss + cfg.goal_weight * goal).backward()
         gn = clip_grad(vla, cfg.grad_clip)
         opt.step()
+        if ema is not None:
+            ema.update(vla, step)
         log.add(step, cfg.lr * f, bar, loss=loss.item(), goal_loss=goal.item(), grad_norm=gn)
+    if ema is not None:
+        if raw_weights is not None:
+            raw_weights.update({k: v.detach().clone() for k, v in vla.state_dict().items()})
+        ema.copy_to(vla)
     return log.history
