@@ -45,9 +45,11 @@ def test_single_task_then_a_fine_tune_that_keeps_grasp_views(tmp_path):
     # a source trained without the goal loss has no goal head to keep reading with
     plain = tmp_path / "plain"
     result = CliRunner().invoke(single.main, ["--task", "ethernet", "--out", str(plain), "--demos", "2,0", "--corpus", "0,0",
-                                              "--image-size", "32", "--steps", "1", "--episodes", "0"]
+                                              "--image-size", "32", "--steps", "2", "--episodes", "1", "--ema-decay", "0.5"]
                                 + [a for m in TINY[:-1] for a in ("--model", m)])
     assert result.exit_code == 0, result.output
+    rows = [json.loads(line) for line in (plain / "results.jsonl").read_text().splitlines()]
+    assert [r["weights"] for r in rows] == ["ema", "raw"] and (plain / "vla_raw.pt").exists()  # both evaluated
     bad = CliRunner().invoke(relabel.main, ["--src", str(plain), "--out", str(tmp_path / "x"), "--variant", "control",
                                             "--keep-grasp", "2"])
     assert bad.exit_code != 0 and "--keep-grasp" in bad.output
