@@ -131,6 +131,8 @@ def pair(value: str, name: str) -> tuple[int, int]:
               help="Full-task evaluation episodes (eval_base's seeds): success, hand-overs and furthest phases.")
 @click.option("--approach-execute-steps", default=None, type=click.IntRange(1, 50),
               help="Re-plan every this many steps before the critical-phase detector fires (default: C = 10).")
+@click.option("--execute-steps", type=click.IntRange(1, 50), default=10, show_default=True,
+              help="Re-plan every this many steps once the critical phase runs (C = 10: what RLT's reference uses).")
 @click.option("--seed-set", default="report", show_default=True, type=click.Choice(["report", "tuning"]),
               help="Evaluation seeds: eval_base's (report) or the range no reported number uses (tuning).")
 @click.option("--noise-scales", default="1", show_default=True,
@@ -142,7 +144,7 @@ def pair(value: str, name: str) -> tuple[int, int]:
 @click.option("--workers", default=1, show_default=True, help="Processes for recording and evaluation.")
 def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, train_seed, flow_samples, rotation_weight, goal_weight, perception_steps, perception_resets,
          perception_rollout, perception_rollout_share, perception_grasp, perception_mouth, perception_keep, perception_path, model_specs, episodes, full_episodes,
-         approach_execute_steps, seed_set, noise_scales, ema_decay, threads, workers):
+         approach_execute_steps, execute_steps, seed_set, noise_scales, ema_decay, threads, workers):
     demos, corpus = pair(demos, "--demos"), pair(corpus, "--corpus")
     perception_resets = pair(perception_resets, "--perception-resets")
     if perception_steps and perception_path:
@@ -227,13 +229,13 @@ def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, train_s
             for setting, n in (("critical", episodes), ("full", full_episodes)) if n > 0]
     for setting, n, scale, w in runs:
         t2 = time.perf_counter()
-        rows = evaluate_vla(str(out / w), task, setting, n, workers=workers, noise_scale=scale, seed_set=seed_set,
-                            approach_execute_steps=approach_execute_steps)
+        rows = evaluate_vla(str(out / w), task, setting, n, execute_steps=execute_steps, workers=workers, noise_scale=scale,
+                            seed_set=seed_set, approach_execute_steps=approach_execute_steps)
         ends = collections.Counter(r["outcome"] for r in rows)
         result = {"task": task, **report["args"], "frames": report["frames"], "loss_final": report["loss_final"],
                   "weights": "raw" if w == "vla_raw.pt" else ("ema" if report["args"].get("ema_decay") else "raw"),
                   "setting": setting, "seed_set": seed_set, "noise_scale": scale,
-                  "approach_execute_steps": approach_execute_steps or 10, "success": ends["success"], "episodes": n,
+                  "execute_steps": execute_steps, "approach_execute_steps": approach_execute_steps or execute_steps, "success": ends["success"], "episodes": n,
                   "ends": dict(ends.most_common()), "handed_over": sum(r["handed_over"] for r in rows),
                   "furthest_phase": dict(collections.Counter(r["furthest_phase"] for r in rows).most_common()),
                   "cpu": torch.backends.cpu.get_cpu_capability(),

@@ -1,5 +1,6 @@
-"""benchmarks/vla_single_task.py and vla_relabel.py end to end on a tiny config: record, train (with
-grasp views kept in the goal loss), fine-tune from the result, evaluate."""
+"""benchmarks/vla_single_task.py, vla_relabel.py and vla_cadence.py end to end on a tiny config:
+record, train (with grasp views kept in the goal loss; with a weight average), fine-tune from the
+result, evaluate (at other cadences)."""
 
 from __future__ import annotations
 
@@ -50,6 +51,14 @@ def test_single_task_then_a_fine_tune_that_keeps_grasp_views(tmp_path):
     assert result.exit_code == 0, result.output
     rows = [json.loads(line) for line in (plain / "results.jsonl").read_text().splitlines()]
     assert [r["weights"] for r in rows] == ["ema", "raw"] and (plain / "vla_raw.pt").exists()  # both evaluated
+    cadence = load_benchmark("vla_cadence")
+    result = CliRunner().invoke(cadence.main, ["--vla", str(plain / "vla.pt"), "--task", "ethernet", "--execute", "10,25",
+                                               "--episodes", "1", "--out", str(tmp_path / "cadence.jsonl")])
+    assert result.exit_code == 0, result.output
+    rows = [json.loads(line) for line in (tmp_path / "cadence.jsonl").read_text().splitlines()]
+    assert [r["execute_steps"] for r in rows] == [10, 25] and rows[0]["seed_set"] == "tuning"
+    bad = CliRunner().invoke(cadence.main, ["--vla", str(plain / "vla.pt"), "--task", "ethernet", "--approach", "5"])
+    assert bad.exit_code != 0 and "--setting full" in bad.output
     bad = CliRunner().invoke(relabel.main, ["--src", str(plain), "--out", str(tmp_path / "x"), "--variant", "control",
                                             "--keep-grasp", "2"])
     assert bad.exit_code != 0 and "--keep-grasp" in bad.output
