@@ -104,6 +104,10 @@ eval_base:  # rlt.eval.vla_eval.EvalBaseConfig
   # from the exact state reached the critical phase in 42 of 50 full-task episodes re-planning every
   # 5 steps, 17 of 50 every 10 (benchmarks/bc_ceiling.py --setting full; docs/findings.md, 2026-12-21)
   approach_execute_steps: 5
+  # the base at its best too: the critical phase again re-planning every 2 steps (same seeds; in
+  # metrics.json's critical_by_cadence, not in the episode rows RLT is compared with): single-task
+  # Ethernet VLAs seated 109/250 tuning episodes at 2 against 80/250 at 10 (docs/findings.md, 2026-12-21, night)
+  also_execute_steps: [2]
   workers: 2
 
 warmup:  # rlt.rl.online.WarmupConfig (per task; Alg. 1 "t < N_warm"); buffer geometry from train_online.rlt

@@ -4,7 +4,8 @@
 
 Writes reports/base/<task>/episodes.parquet (one row per episode) and
 reports/base/<task>/metrics.json (success rate, throughput per 10 min, mean steps per setting, and
-where episodes end: outcome and furthest phase counts, the critical-phase handover rate).
+where episodes end: outcome and furthest phase counts, the critical-phase handover rate; with
+`also_execute_steps`, the critical phase's summary at those re-planning cadences too).
 """
 
 from __future__ import annotations
@@ -24,6 +25,12 @@ from rlt.envs.base import SETTINGS
 from rlt.envs.registry import TASKS
 from rlt.eval.metrics import episode_ends, summarize
 from rlt.eval.vla_eval import EvalBaseConfig, evaluate_vla
+
+
+def json_summary(df: pd.DataFrame) -> pd.DataFrame:
+    """`summarize(df)` with NaN (e.g. mean seconds of successes when there are none) as None:
+    NaN is not valid JSON."""
+    return summarize(df).astype(object).where(lambda d: d.notna(), None)
 
 
 @click.command()
@@ -50,6 +57,14 @@ def main(task: str, params_path: str, vla_dir: str, report_dir: str) -> None:
                                      approach_execute_steps=cfg.approach_execute_steps)
             click.echo(f"eval_base {task}/{setting}: {sum(r['success'] for r in rows if r['setting'] == setting)}"
                        f"/{n} successes", err=True)
+    by_cadence = {}
+    n = cfg.episodes("critical")
+    for c in cfg.also_execute_steps if n else ():
+        with tqdm(total=n, desc=f"eval_base {task}/critical every {c}", unit="ep", file=sys.stderr) as bar:
+            extra = evaluate_vla(str(vla_path), task, "critical", n, c, cfg.workers, progress=lambda row: bar.update(1))
+        extra = pd.DataFrame(extra)
+        by_cadence[str(c)] = {**json_summary(extra).to_dict("records")[0], "ends": episode_ends(extra)["critical"]}
+        click.echo(f"eval_base {task}/critical re-planning every {c}: {int(extra['success'].sum())}/{n} successes", err=True)
     df = pd.DataFrame(rows)
     out = Path(report_dir) / task
     out.mkdir(parents=True, exist_ok=True)
@@ -57,13 +72,12 @@ def main(task: str, params_path: str, vla_dir: str, report_dir: str) -> None:
     os.close(fd)
     df.to_parquet(tmp, index=False)
     os.replace(tmp, out / "episodes.parquet")
-    # NaN (e.g. mean seconds of successes when there are none) is not valid JSON: write null.
-    summary = summarize(df).astype(object).where(lambda d: d.notna(), None)
+    summary = json_summary(df)
     write_json(out / "metrics.json", {"task": task, "vla": str(vla_path), "execute_steps": cfg.execute_steps,
                                       "approach_execute_steps": cfg.approach_execute_steps or cfg.execute_steps,
                                       "wall_seconds": round(time.perf_counter() - t0, 1),
                                       "settings": {r["setting"]: r for r in summary.to_dict("records")},
-                                      "episode_ends": episode_ends(df)})
+                                      "episode_ends": episode_ends(df), "critical_by_cadence": by_cadence})
     click.echo(summary.to_string(index=False), err=True)
 
 

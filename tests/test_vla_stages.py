@@ -30,7 +30,7 @@ PARAMS = {
     "finetune_vla": {"rl_token": {"width": 32, "token_dim": 16, "n_heads": 2, "enc_layers": 1, "dec_layers": 1},
                      "train": {"steps": 3, "batch_size": 4, "log_every": 1, "progress": False},
                      "heldout_frac": 0.5, "diagnostics_samples": 8, "threads": 1},
-    "eval_base": {"episodes_critical": 2, "episodes_full": 0, "execute_steps": 10, "workers": 1},
+    "eval_base": {"episodes_critical": 2, "episodes_full": 0, "execute_steps": 10, "also_execute_steps": [25], "workers": 1},
 }
 
 
@@ -100,6 +100,8 @@ def test_eval_base_writes_episode_rows(pipeline):
     assert m["settings"]["critical"]["episodes"] == 2
     assert sum(m["episode_ends"]["critical"]["outcomes"].values()) == 2  # where the episodes ended
     assert {"outcome", "furthest_phase", "handed_over"} <= set(df.columns)
+    again = m["critical_by_cadence"]["25"]  # the same seeds at another cadence, apart from the rows
+    assert again["episodes"] == 2 and sum(again["ends"]["outcomes"].values()) == 2
 
 
 @pytest.mark.parametrize("workers", [1, 2])

@@ -31,9 +31,18 @@ class EvalBaseConfig:
     approach_execute_steps: int | None = None  # the cadence before the critical-phase detector fires
     #   (full task: approach, grasp, transport), where the base drives in RLT's episodes too
     #   (train_online.approach_execute_steps); None = execute_steps. See PhaseCadence.
+    # The base at its best too: its critical-phase episodes again at each of these cadences (same
+    # seeds), summarized apart in metrics.json ("critical_by_cadence"); the episode rows and the
+    # comparison with RLT stay at execute_steps. Re-planning every 2 steps instead of 10 seated more
+    # plugs on single-task Ethernet (docs/findings.md, issue 18, 2026-12-21, night).
+    also_execute_steps: tuple[int, ...] = ()
     workers: int = 2  # parallel evaluation processes
 
     def __post_init__(self):
+        self.also_execute_steps = tuple(self.also_execute_steps)
+        bad = [c for c in self.also_execute_steps if not (isinstance(c, int) and 1 <= c <= 50)]
+        if bad:
+            raise ValueError(f"also_execute_steps must be ints in [1, 50], got {bad}")
         if self.episodes_critical < 0 or self.episodes_full < 0:
             raise ValueError("episodes_critical and episodes_full must be >= 0")
         if not 1 <= self.execute_steps <= 50:
