@@ -102,8 +102,9 @@ eval_base:  # rlt.eval.vla_eval.EvalBaseConfig
   # the cadence before the critical-phase detector fires (full task: reach, grasp, carry), where the
   # base drives in RLT's episodes too (train_online.approach_execute_steps): a clone of the operator
   # from the exact state reached the critical phase in 42 of 50 full-task episodes re-planning every
-  # 5 steps, 17 of 50 every 10 (benchmarks/bc_ceiling.py --setting full; docs/findings.md, 2026-12-21)
-  approach_execute_steps: 5
+  # 5 steps, 17 of 50 every 10 (benchmarks/bc_ceiling.py --setting full); the best full-task VLA
+  # handed over in 67 of 100 every 2 steps, 51 of 100 every 5 (docs/findings.md, 2026-12-21, night)
+  approach_execute_steps: 2
   # the base at its best too: the critical phase again re-planning every 2 steps (same seeds; in
   # metrics.json's critical_by_cadence, not in the episode rows RLT is compared with): single-task
   # Ethernet VLAs seated 109/250 tuning episodes at 2 against 80/250 at 10 (docs/findings.md, 2026-12-21, night)
@@ -148,7 +149,7 @@ train_online:  # rlt.rl.online.TrainOnlineConfig (DVC matrix: task x seed); size
   episodes_full: {screw: 5, zip_tie: 5}  # then full-task episodes with the critical-phase handoff (paper App.)
   initial_updates: 500  # learner updates on the warmup data before the actor first acts
   execute_steps: 10  # base-VLA chunk prefix before re-planning (= eval_base's, RLT's C)
-  approach_execute_steps: 5  # the base's cadence in the full task before the handoff (= eval_base's)
+  approach_execute_steps: 2  # the base's cadence in the full task before the handoff (= eval_base's)
   eval_every: 5  # training episodes between evaluation rounds (plus one at the end)
   eval_episodes: 10  # deterministic-actor episodes per intermediate round: the first 10 of eval_base's seeds
   # The final round: every setting of the schedule on eval_base's seeds and counts, so RLT and the
