@@ -107,7 +107,7 @@ eval_base:  # rlt.eval.vla_eval.EvalBaseConfig
   approach_execute_steps: 2
   # the base at its best too: the critical phase again re-planning every 2 steps (same seeds; in
   # metrics.json's critical_by_cadence, not in the episode rows RLT is compared with): single-task
-  # Ethernet VLAs seated 109/250 tuning episodes at 2 against 80/250 at 10 (docs/findings.md, 2026-12-21, night)
+  # Ethernet VLAs seated 173/350 tuning episodes at 2 against 125/350 at 10 (docs/findings.md, 2026-12-21, night)
   also_execute_steps: [2]
   workers: 2
 
