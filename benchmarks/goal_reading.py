@@ -24,7 +24,6 @@ line per checkpoint is printed (and appended to `--out`).
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import click
@@ -34,6 +33,7 @@ from rlt.envs.registry import TASKS, env_class
 from rlt.vla.checkpoint import load_vla
 from rlt.vla.perception import MOUTH_TASKS, goal_errors, goal_reading, render_grasp_views, render_mouth_views, render_views
 from vla_relabel import learner_views  # benchmarks/ is on the path when run as a script
+from vla_single_task import emit
 
 
 @click.command()
@@ -74,10 +74,7 @@ def main(paths, task, grasp_views, resets, mouth, learner, out):
                "mouth_views_own_proprio": goal_reading(vla, near, bins=((0.0, 0.02),), own_proprio=True) if near else None,
                "learner": {"dir": learner, **goal_reading(vla, own)} if own is not None else None,
                "learner_own_proprio": goal_reading(vla, own, own_proprio=True) if own is not None else None}
-        print(json.dumps(row), flush=True)
-        if out:
-            with open(out, "a") as f:
-                f.write(json.dumps(row) + "\n")
+        emit(row, out)
 
 
 if __name__ == "__main__":

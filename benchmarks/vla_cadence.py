@@ -14,17 +14,15 @@ appended).
 
 from __future__ import annotations
 
-import collections
 import itertools
-import json
 import time
-from pathlib import Path
 
 import click
 import torch
 
-from rlt.eval.vla_eval import evaluate_vla
 from rlt.envs.registry import TASKS
+from rlt.eval.vla_eval import evaluate_vla
+from vla_single_task import emit, episode_ends, temperatures  # benchmarks/ is on the path when run as a script
 
 
 def int_list(value: str, name: str) -> list[int]:
@@ -55,26 +53,14 @@ def main(vla_path, task, setting, execute, approach, noise_scales, episodes, see
     approaches = int_list(approach, "--approach") if approach else [None]
     if approach and setting != "full":
         raise click.BadParameter("only the full task has an approach (use --setting full)", param_hint="--approach")
-    try:
-        scales = [float(s) for s in noise_scales.split(",")]
-    except ValueError:
-        raise click.BadParameter(f"{noise_scales!r} is not a comma-separated list of numbers", param_hint="--noise-scales") from None
-    if not all(s >= 0 for s in scales):
-        raise click.BadParameter(f"temperatures must be >= 0, got {noise_scales}", param_hint="--noise-scales")
+    scales = temperatures(noise_scales)
     for c, a, scale in itertools.product(executes, approaches, scales):
         t0 = time.perf_counter()
         rows = evaluate_vla(vla_path, task, setting, episodes, execute_steps=c, workers=workers, noise_scale=scale,
                             seed_set=seed_set, approach_execute_steps=a)
-        ends = collections.Counter(r["outcome"] for r in rows)
-        result = {"vla": str(vla_path), "task": task, "setting": setting, "seed_set": seed_set, "episodes": episodes,
-                  "execute_steps": c, "approach_execute_steps": a or c, "noise_scale": scale,
-                  "success": ends["success"], "handed_over": sum(r["handed_over"] for r in rows),
-                  "ends": dict(ends.most_common()), "cpu": torch.backends.cpu.get_cpu_capability(),
-                  "eval_s": round(time.perf_counter() - t0, 1)}
-        print(json.dumps(result), flush=True)
-        if out:
-            with open(out, "a") as f:
-                f.write(json.dumps(result) + "\n")
+        emit({"vla": str(vla_path), "task": task, "setting": setting, "seed_set": seed_set,
+              "execute_steps": c, "approach_execute_steps": a or c, "noise_scale": scale, **episode_ends(rows),
+              "cpu": torch.backends.cpu.get_cpu_capability(), "eval_s": round(time.perf_counter() - t0, 1)}, out)
 
 
 if __name__ == "__main__":

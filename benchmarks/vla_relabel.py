@@ -27,7 +27,6 @@ Each evaluation appends a line to `--out`/results.jsonl.
 
 from __future__ import annotations
 
-import collections
 import json
 import time
 from pathlib import Path
@@ -45,7 +44,7 @@ from rlt.vla.dataset import ChunkDataset
 from rlt.vla.demos import load_training_episodes
 from rlt.vla.perception import PerceptionConfig, goal_errors, inside_clip, render_grasp_views, render_views, view_batches
 from rlt.vla.train import TrainConfig, pretrain
-from vla_single_task import pair, saved_views  # benchmarks/ is on the path when run as a script
+from vla_single_task import emit, episode_ends, pair, saved_views  # benchmarks/ is on the path when run as a script
 
 def source_grasp_views(src: Path, task: str, n: int, image_size: int) -> dict:
     """`n` grasp views of stream 0 (`render_grasp_views`): the ones vla_single_task kept in `src`
@@ -173,19 +172,13 @@ def main(src, out, variant, mode, episodes, takeovers, operator_share, approach_
         t2 = time.perf_counter()
         rows = evaluate_vla(str(run_dir / "vla.pt"), task, setting, n, workers=workers, seed_set=seed_set,
                             approach_execute_steps=approach_execute_steps)
-        ends = collections.Counter(r["outcome"] for r in rows)
         result = {"task": task, "src": str(src), "variant": variant, "mode": mode, "seeds": [critical, full],
                   "takeovers": takeovers, "operator_share": operator_share, "steps": steps, "lr": lr, "setting": setting,
                   "keep_grasp": keep_grasp, "keep_batch": keep_batch, "train_seed": train_seed,
                   "seed_set": seed_set, "approach_execute_steps": approach_execute_steps,
-                  "success": ends["success"], "episodes": n, "ends": dict(ends.most_common()),
-                  "handed_over": sum(r["handed_over"] for r in rows),
-                  "furthest_phase": dict(collections.Counter(r["furthest_phase"] for r in rows).most_common()),
-                  "cpu": torch.backends.cpu.get_cpu_capability(), **timings,
+                  **episode_ends(rows), "cpu": torch.backends.cpu.get_cpu_capability(), **timings,
                   "eval_s": round(time.perf_counter() - t2, 1)}
-        with open(out / "results.jsonl", "a") as f:
-            f.write(json.dumps(result) + "\n")
-        print(json.dumps(result), flush=True)
+        emit(result, out / "results.jsonl")
 
 
 if __name__ == "__main__":

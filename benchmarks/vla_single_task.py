@@ -61,6 +61,33 @@ def views_spec(task: str, perception: PerceptionConfig, image_size: int) -> dict
     return {"task": task, "image_size": image_size, **{k: getattr(perception, k) for k in VIEW_FIELDS}}
 
 
+def temperatures(text: str) -> list[float]:
+    """`--noise-scales`: comma-separated flow-noise temperatures, each >= 0."""
+    try:
+        scales = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise click.BadParameter(f"{text!r} is not a comma-separated list of numbers", param_hint="--noise-scales") from None
+    if any(not v >= 0 for v in scales):
+        raise click.BadParameter(f"temperatures must be >= 0, got {text}", param_hint="--noise-scales")
+    return scales
+
+
+def episode_ends(rows: list[dict]) -> dict:
+    """What a result row says of evaluation episodes: successes, where they ended, hand-overs."""
+    ends = collections.Counter(r["outcome"] for r in rows)
+    return {"success": ends["success"], "episodes": len(rows), "ends": dict(ends.most_common()),
+            "handed_over": sum(r["handed_over"] for r in rows),
+            "furthest_phase": dict(collections.Counter(r["furthest_phase"] for r in rows).most_common())}
+
+
+def emit(row: dict, path: Path | str | None) -> None:
+    """Print a result row and append it to the JSONL file `path` (if given)."""
+    print(json.dumps(row), flush=True)
+    if path:
+        with open(path, "a") as f:
+            f.write(json.dumps(row) + "\n")
+
+
 def saved_views(out: Path) -> tuple[dict, list] | None:
     """(spec, views) that an earlier call kept in `out`, or None."""
     if not ((out / VIEWS).exists() and (out / VIEWS_SPEC).exists()):
@@ -150,13 +177,7 @@ def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, train_s
     if perception_steps and perception_path:
         raise click.BadParameter("give --perception-steps (train one here) or --perception (reuse one), not both",
                                  param_hint="--perception")
-    try:
-        scales = [float(s) for s in noise_scales.split(",")]
-    except ValueError:
-        raise click.BadParameter(f"{noise_scales!r} is not a comma-separated list of numbers",
-                                 param_hint="--noise-scales") from None
-    if any(not s >= 0 for s in scales):
-        raise click.BadParameter(f"temperatures must be >= 0, got {noise_scales}", param_hint="--noise-scales")
+    scales = temperatures(noise_scales)
     model = {"image_size": image_size}
     for spec in model_specs:
         key, _, value = spec.partition("=")
@@ -231,18 +252,13 @@ def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, train_s
         t2 = time.perf_counter()
         rows = evaluate_vla(str(out / w), task, setting, n, execute_steps=execute_steps, workers=workers, noise_scale=scale,
                             seed_set=seed_set, approach_execute_steps=approach_execute_steps)
-        ends = collections.Counter(r["outcome"] for r in rows)
+        averaged = w == "vla.pt" and report["args"].get("ema_decay")
         result = {"task": task, **report["args"], "frames": report["frames"], "loss_final": report["loss_final"],
-                  "weights": "raw" if w == "vla_raw.pt" else ("ema" if report["args"].get("ema_decay") else "raw"),
-                  "setting": setting, "seed_set": seed_set, "noise_scale": scale,
-                  "execute_steps": execute_steps, "approach_execute_steps": approach_execute_steps or execute_steps, "success": ends["success"], "episodes": n,
-                  "ends": dict(ends.most_common()), "handed_over": sum(r["handed_over"] for r in rows),
-                  "furthest_phase": dict(collections.Counter(r["furthest_phase"] for r in rows).most_common()),
-                  "cpu": torch.backends.cpu.get_cpu_capability(),
+                  "weights": "ema" if averaged else "raw", "setting": setting, "seed_set": seed_set, "noise_scale": scale,
+                  "execute_steps": execute_steps, "approach_execute_steps": approach_execute_steps or execute_steps,
+                  **episode_ends(rows), "cpu": torch.backends.cpu.get_cpu_capability(),
                   **timings, "train_s": report.get("train_s"), "eval_s": round(time.perf_counter() - t2, 1)}
-        with open(out / "results.jsonl", "a") as f:
-            f.write(json.dumps(result) + "\n")
-        print(json.dumps(result), flush=True)
+        emit(result, out / "results.jsonl")
 
 
 if __name__ == "__main__":

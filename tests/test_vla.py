@@ -129,8 +129,7 @@ def test_ema_weights_average_the_steps_and_leave_training_unchanged():
     assert h_plain == h_ema  # the average never feeds back into training
     last = plain.state_dict()
     assert raw.keys() == last.keys() and all(torch.equal(raw[k], last[k]) for k in last)
-    name = "expert.action_out.weight" if "expert.action_out.weight" in last else next(
-        n for n, p in plain.named_parameters() if p.dim() == 2)
+    name = next(n for n, p in plain.named_parameters() if p.dim() == 2)
     ema = averaged.state_dict()[name]
     # the decay ramps from 0.1 ((1 + step) / (10 + step)): the average is neither the start nor the last step
     assert not torch.equal(ema, last[name]) and not torch.equal(ema, start[name])

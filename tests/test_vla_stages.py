@@ -104,6 +104,15 @@ def test_eval_base_writes_episode_rows(pipeline):
     assert again["episodes"] == 2 and sum(again["ends"]["outcomes"].values()) == 2
 
 
+def test_eval_base_refuses_to_repeat_its_own_cadence():
+    from rlt.eval.vla_eval import EvalBaseConfig
+
+    with pytest.raises(ValueError, match="also_execute_steps must not repeat execute_steps=10"):
+        EvalBaseConfig(execute_steps=10, also_execute_steps=[2, 10])
+    with pytest.raises(ValueError, match="also_execute_steps must be ints"):
+        EvalBaseConfig(also_execute_steps=[0])
+
+
 @pytest.mark.parametrize("workers", [1, 2])
 def test_evaluate_vla_reports_progress_per_episode_from_any_worker(pipeline, workers):
     from rlt.eval.vla_eval import evaluate_vla

@@ -43,6 +43,8 @@ class EvalBaseConfig:
         bad = [c for c in self.also_execute_steps if not (isinstance(c, int) and 1 <= c <= 50)]
         if bad:
             raise ValueError(f"also_execute_steps must be ints in [1, 50], got {bad}")
+        if self.execute_steps in self.also_execute_steps:  # the episode rows are those episodes already
+            raise ValueError(f"also_execute_steps must not repeat execute_steps={self.execute_steps}")
         if self.episodes_critical < 0 or self.episodes_full < 0:
             raise ValueError("episodes_critical and episodes_full must be >= 0")
         if not 1 <= self.execute_steps <= 50:

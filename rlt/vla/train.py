@@ -54,7 +54,7 @@ class TrainConfig:
     rotation_weight: float = 1.0
     # pretrain only: the VLA it returns holds an exponential moving average of its weights with this
     # decay (0 = off, the last step's weights), the average flow and diffusion policies act with
-    # (openpi's pi0 configs: 0.99; Diffusion Policy's). The decay ramps up ((1 + step) / (10 + step),
+    # (openpi's TrainConfig default: 0.99; Diffusion Policy). The decay ramps up ((1 + step) / (10 + step),
     # capped) so the average does not start from the random initial weights. Off by default: at
     # 0.999 it did no better than the last step on single-task Ethernet (docs/findings.md, 2026-12-21,
     # night), where the cosine schedule already ends at a tenth of the peak lr.
