@@ -11,7 +11,7 @@ import torch
 from rlt.data.collect import episode_seeds
 from rlt.vla.model import VLA, VLAConfig
 from rlt.envs.registry import make_env
-from rlt.vla.perception import (GRASP_HEIGHTS, MOUTH_HEIGHTS, NEAR, PerceptionConfig, collect_views, goal_errors, goal_reading,
+from rlt.vla.perception import (GRASP_HEIGHTS, MOUTH_HEIGHTS, MOUTH_TASKS, NEAR, OPENINGS, PerceptionConfig, collect_views, goal_errors, goal_reading,
                                 grasp_views, load_perception, mouth_views, move_opening, render_grasp_views, render_mouth_views,
                                 render_views, run_perception, train_perception, view_batches)
 from rlt.vla.recipes import PretrainConfig
@@ -77,17 +77,19 @@ def test_grasp_views_move_the_hand_or_the_part_off_the_grasp_and_the_label_follo
     env.close()
 
 
-def test_mouth_views_move_the_port_off_the_plug_and_the_label_follows():
-    """Mouth views: the operator stops just above the mouth (aligned by its funnel), the port is moved
-    sideways and turned, and the operator's goal moves with it: sideways toward the new mouth, and the
-    turn to the new yaw."""
-    env = make_env("ethernet", "critical", image_size=32, render=False)
+@pytest.mark.parametrize("task", MOUTH_TASKS)
+def test_mouth_views_move_the_opening_off_the_plug_and_the_label_follows(task):
+    """Mouth views: the operator stops just above the mouth (aligned by its funnel), the opening
+    (Ethernet's port, the charger's socket) is moved sideways and turned, and the operator's goal
+    moves with it: sideways toward the new mouth, and the turn to the new yaw."""
+    body, xy_attr, _, above = OPENINGS[task]
+    env = make_env(task, "critical", image_size=32, render=False)
     seeds = [(s, s) for s in range(5_000_001, 5_000_010)]
     moved = mouth_views(env, seeds, 3, max_yaw=0.0)  # moved sideways only
     turned = mouth_views(env, seeds, 3)  # and turned
     still = mouth_views(env, seeds, 3, max_offset=1e-9, max_yaw=0.0)  # the same states, nothing moved
     assert moved["images"].shape == (3, 3, 32, 32, 3) and moved["goal"].shape == (3, 12)
-    assert 0.0 < env.plug_tip_in_port()[2] < MOUTH_HEIGHTS[1]  # the last "still" view: just above the mouth
+    assert 0.0 < above(env) < MOUTH_HEIGHTS[1]  # the last "still" view: just above the mouth
     # the same draws moved the port by (dx, dy) and turned it: the sideways goal and the yaw follow
     rng = [np.random.default_rng(t) for _, t in seeds[:3]]
     for r in rng:
@@ -97,20 +99,23 @@ def test_mouth_views_move_the_port_off_the_plug_and_the_label_follows():
     turns = np.array([r.uniform(-0.05, 0.05) for r in rng])
     np.testing.assert_allclose(turned["goal"][:, 11] - still["goal"][:, 11], turns, atol=2e-3)
     assert not np.array_equal(moved["images"], still["images"])
-    # the next reset puts the port back where its seed says
+    # the next reset puts the opening back where its seed says
     obs, _ = env.reset(seed=seeds[0][0])
-    xy = env.port_xy.copy()
+    xy = getattr(env, xy_attr).copy()
     move_opening(env, [0.002, 0.0], 0.01)
     env.reset(seed=seeds[0][0])
-    np.testing.assert_allclose(env.port_xy, xy)
-    np.testing.assert_allclose(env.model.body_pos[env.model.body("port").id, :2], xy)
+    np.testing.assert_allclose(getattr(env, xy_attr), xy)
+    np.testing.assert_allclose(env.model.body_pos[env.model.body(body).id, :2], xy)
     env.close()
-    a, b = render_mouth_views("ethernet", 2, 32), render_mouth_views("ethernet", 2, 32)
+    a, b = render_mouth_views(task, 2, 32), render_mouth_views(task, 2, 32)
     assert np.array_equal(a["images"], b["images"]) and np.array_equal(a["goal"], b["goal"])
+
+
+def test_mouth_views_need_an_opening():
     with pytest.raises(ValueError, match="mouth views exist"):
-        render_mouth_views("charger", 1, 32)
+        render_mouth_views("screw", 1, 32)
     with pytest.raises(ValueError, match="mouth_views"):
-        PretrainConfig(tasks=("charger",), perception=PerceptionConfig(mouth_views=2))
+        PretrainConfig(tasks=("charger", "screw"), perception=PerceptionConfig(mouth_views=2))
     with pytest.raises(ValueError, match="mouth_offset"):
         PerceptionConfig(mouth_offset=0.0)
 

@@ -237,35 +237,45 @@ def render_grasp_views(task: str, n: int, image_size: int, seed: int = 0,
 
 
 MOUTH_HEIGHTS = (0.001, 0.012)  # m: mouth views stop with the plug tip this far above the mouth (drawn per view)
-MOUTH_TASKS = ("ethernet",)  # tasks with mouth views (`move_opening` knows how to move their opening)
+# task -> (the opening's body, the env's attributes holding its xy and yaw, the part's height above
+# the opening): the connector tasks, whose opening a mouth view moves (`move_opening`)
+OPENINGS = {
+    "ethernet": ("port", "port_xy", "port_yaw", lambda env: env.plug_tip_in_port()[2]),
+    "charger": ("strip", "socket_xy", "socket_yaw", lambda env: env.prong_tips()[:, 2].max()),  # the higher prong's tip
+}
+MOUTH_TASKS = tuple(OPENINGS)  # tasks with mouth views
 
 
 def move_opening(env, shift, turn: float) -> None:
-    """Move the Ethernet port by `shift` (world x, y; m) and turn it by `turn` (rad) about its
-    axis, the model and the env's own record of it (what the operator and task_state read) alike;
-    call mujoco.mj_forward before reading or rendering. The next reset places it anew."""
-    if env.task_name not in MOUTH_TASKS:
+    """Move the task's opening (Ethernet's port, the charger's socket strip) by `shift` (world x, y;
+    m) and turn it by `turn` (rad) about its axis, the model and the env's own record of it (what
+    the operator and task_state read) alike; call mujoco.mj_forward before reading or rendering.
+    The next reset places it anew."""
+    if env.task_name not in OPENINGS:
         raise ValueError(f"move_opening knows {MOUTH_TASKS}, not {env.task_name!r}")
-    body = env.model.body("port").id
-    env.port_xy = np.asarray(env.port_xy, dtype=float) + np.asarray(shift, dtype=float)
-    env.port_yaw = float(env.port_yaw + turn)
-    env.model.body_pos[body, :2] = env.port_xy
-    env.model.body_quat[body] = euler_to_quat(0, 0, env.port_yaw)
+    name, xy_attr, yaw_attr, _ = OPENINGS[env.task_name]
+    body = env.model.body(name).id
+    setattr(env, xy_attr, np.asarray(getattr(env, xy_attr), dtype=float) + np.asarray(shift, dtype=float))
+    setattr(env, yaw_attr, float(getattr(env, yaw_attr) + turn))
+    env.model.body_pos[body, :2] = getattr(env, xy_attr)
+    env.model.body_quat[body] = euler_to_quat(0, 0, getattr(env, yaw_attr))
 
 
 def mouth_views(env, seeds, n: int, max_offset: float = PerceptionConfig.mouth_offset,
                 max_yaw: float = PerceptionConfig.mouth_yaw) -> dict[str, Any]:
     """`n` views of `env` (critical setting) just above the opening (`views_after`): the operator
-    drives from the critical reset until the plug's tip is a height drawn in MOUTH_HEIGHTS above the
-    mouth (by then it is aligned: its funnel), then the opening is moved sideways by up to
+    drives from the critical reset until the plug's tip (the charger's: both prongs') is a height
+    drawn in MOUTH_HEIGHTS above the mouth (by then it is aligned: its funnel), then the opening is moved sideways by up to
     `max_offset` along x and y and turned by up to `max_yaw` (`move_opening`), and the operator's
     goal offsets there are the label: the millimetres that decide the insertion, which the demos'
     aligned approach never labels."""
 
+    above = OPENINGS[env.task_name][3]
+
     def place(env, tel, obs, rng) -> bool:
         height = rng.uniform(*MOUTH_HEIGHTS)
         for _ in range(env.time_limit_steps):
-            if env.plug_tip_in_port()[2] < height:
+            if above(env) < height:
                 move_opening(env, rng.uniform(-max_offset, max_offset, 2), rng.uniform(-max_yaw, max_yaw))
                 return True
             obs, _, terminated, truncated, _ = env.step(tel.act(obs))
