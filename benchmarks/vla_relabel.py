@@ -2,8 +2,8 @@
 
     python benchmarks/vla_relabel.py --src DIR --out DIR [--variant corrective|control]
         [--mode takeover|relabel] [--episodes 0,100] [--takeovers 3] [--operator-share 0.3]
-        [--approach-execute-steps 5] [--steps 1500] [--lr 3e-4] [--eval 50,20] [--seed-set report]
-        [--keep-grasp 0 --keep-batch 16] [--train-seed 0] [--workers 1]
+        [--approach-execute-steps 2] [--execute-steps 10] [--steps 1500] [--lr 3e-4] [--eval 50,20]
+        [--seed-set report] [--keep-grasp 0 | --keep-source] [--keep-batch 16] [--train-seed 0] [--workers 1]
 
 The measurement behind issue 18's "corrective data" lever (docs/findings.md). `--src` is a
 `benchmarks/vla_single_task.py` output directory (its demos/, corpus/, vla.pt and train.json).
@@ -20,8 +20,10 @@ The measurement behind issue 18's "corrective data" lever (docs/findings.md). `-
    is measured apart), normalization kept; with `--keep-grasp N` each step also adds the goal loss on
    `--keep-batch` of N grasp views (the hand moved off the plug just before the grasp;
    `rlt.vla.perception.render_grasp_views`, `PerceptionConfig.keep_batch`; the source's own when
-   vla_single_task kept the same ones in it); then evaluated as eval_base (critical, full) on
-   `--seed-set` seeds, re-planning every `--approach-execute-steps` before the handoff, C = 10 after.
+   vla_single_task kept the same ones in it), with `--keep-source` on all the views the source kept
+   (its views.pkl: resets, grasp and mouth views alike); then evaluated as eval_base (critical, full) on
+   `--seed-set` seeds, re-planning every `--approach-execute-steps` before the handoff (eval_base's 2),
+   every `--execute-steps` after (C = 10, RLT's reference cadence).
 Each evaluation appends a line to `--out`/results.jsonl.
 """
 
@@ -96,7 +98,10 @@ def learner_views(root: Path, instruction: str) -> dict:
 @click.option("--takeovers", default=3, show_default=True, type=click.IntRange(min=1), help="Takeovers per seed.")
 @click.option("--operator-share", default=0.0, show_default=True, type=click.FloatRange(0.0, 1.0),
               help="--mode relabel: the chance that the operator drives a chunk.")
-@click.option("--approach-execute-steps", default=5, show_default=True, type=click.IntRange(1, 50))
+@click.option("--approach-execute-steps", default=2, show_default=True, type=click.IntRange(1, 50),
+              help="Re-plan every this many steps before the critical-phase detector fires (eval_base's default).")
+@click.option("--execute-steps", default=10, show_default=True, type=click.IntRange(1, 50),
+              help="Re-plan every this many steps once the critical phase runs (C = 10: RLT's reference).")
 @click.option("--steps", default=1500, show_default=True, type=click.IntRange(min=1))
 @click.option("--lr", default=3e-4, show_default=True)
 @click.option("--eval", "eval_counts", default="50,20", show_default=True, help="Evaluation episodes: critical,full.")
@@ -104,12 +109,14 @@ def learner_views(root: Path, instruction: str) -> dict:
 @click.option("--keep-grasp", default=0, show_default=True, type=click.IntRange(min=0),
               help="Grasp views (rlt.vla.perception.render_grasp_views) kept in the fine-tune's goal loss; 0 = none.")
 @click.option("--keep-batch", default=16, show_default=True, type=click.IntRange(min=1),
-              help="With --keep-grasp: views per fine-tune step.")
+              help="With --keep-grasp or --keep-source: views per fine-tune step.")
+@click.option("--keep-source", is_flag=True,
+              help="Keep every view the source kept in its training (its views.pkl) in the fine-tune's goal loss.")
 @click.option("--train-seed", default=0, show_default=True, help="Seeds the fine-tune (data order, noise, views).")
 @click.option("--threads", default=1, show_default=True)
 @click.option("--workers", default=1, show_default=True, help="Processes for the rollouts and evaluation.")
-def main(src, out, variant, mode, episodes, takeovers, operator_share, approach_execute_steps, steps, lr, eval_counts, seed_set,
-         keep_grasp, keep_batch, train_seed, threads, workers):
+def main(src, out, variant, mode, episodes, takeovers, operator_share, approach_execute_steps, execute_steps, steps, lr,
+         eval_counts, seed_set, keep_grasp, keep_batch, keep_source, train_seed, threads, workers):
     src, out = Path(src), Path(out)
     critical, full = pair(episodes, "--episodes")
     n_crit, n_full = pair(eval_counts, "--eval")
@@ -123,9 +130,14 @@ def main(src, out, variant, mode, episodes, takeovers, operator_share, approach_
                             workers=workers)
     train = TrainConfig(steps=steps, lr=lr, flow_samples=args["flow_samples"], rotation_weight=args["rotation_weight"],
                         goal_weight=args["goal_weight"], seed=train_seed, progress=False)
-    if keep_grasp and not train.goal_weight > 0:
+    if (keep_grasp or keep_source) and not train.goal_weight > 0:
         raise click.BadParameter(f"{src} was trained without the goal loss (goal_weight 0): nothing to keep",
-                                 param_hint="--keep-grasp")
+                                 param_hint="--keep-grasp / --keep-source")
+    if keep_grasp and keep_source:
+        raise click.BadParameter("keep the source's views or N grasp views, not both", param_hint="--keep-source")
+    source_views = saved_views(src) if keep_source else None
+    if keep_source and source_views is None:
+        raise click.BadParameter(f"{src} kept no views (no views.pkl / views.json)", param_hint="--keep-source")
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(threads)
     timings = {}
@@ -157,12 +169,15 @@ def main(src, out, variant, mode, episodes, takeovers, operator_share, approach_
         if keep_grasp:  # the hand moved off the plug at the grasp: the offset the demos never vary
             views = source_grasp_views(src, task, keep_grasp, vla.config.image_size)
             keep = view_batches(vla, [views], keep_batch, seed=train_seed)
+        elif keep_source:  # what the source's own training kept: the fine-tune does not wash it out
+            keep = view_batches(vla, source_views[1], keep_batch, seed=train_seed)
         history = pretrain(vla, ChunkDataset(data, chunk_size=vla.config.chunk_size), train, fit_normalization=False,
                            goal_batches=keep)
         run_dir.mkdir(exist_ok=True)
         save_vla(vla, run_dir / "vla.pt", meta={"stage": "vla_relabel", "variant": variant, "src": str(src)})
         (run_dir / "train.json").write_text(json.dumps(
-            {"episodes": len(data), "relabelled": len(relabelled), "keep_grasp": keep_grasp, "keep_batch": keep_batch,
+            {"episodes": len(data), "relabelled": len(relabelled), "keep_grasp": keep_grasp, "keep_source": keep_source,
+             "keep_batch": keep_batch,
              "train_seed": train_seed,
              "steps": steps, "lr": lr, "loss_final": history["loss"][-1],
              "train_s": round(time.perf_counter() - t1, 1)}, indent=1))
@@ -170,12 +185,12 @@ def main(src, out, variant, mode, episodes, takeovers, operator_share, approach_
         if n == 0:
             continue
         t2 = time.perf_counter()
-        rows = evaluate_vla(str(run_dir / "vla.pt"), task, setting, n, workers=workers, seed_set=seed_set,
-                            approach_execute_steps=approach_execute_steps)
+        rows = evaluate_vla(str(run_dir / "vla.pt"), task, setting, n, execute_steps=execute_steps, workers=workers,
+                            seed_set=seed_set, approach_execute_steps=approach_execute_steps)
         result = {"task": task, "src": str(src), "variant": variant, "mode": mode, "seeds": [critical, full],
                   "takeovers": takeovers, "operator_share": operator_share, "steps": steps, "lr": lr, "setting": setting,
-                  "keep_grasp": keep_grasp, "keep_batch": keep_batch, "train_seed": train_seed,
-                  "seed_set": seed_set, "approach_execute_steps": approach_execute_steps,
+                  "keep_grasp": keep_grasp, "keep_source": keep_source, "keep_batch": keep_batch, "train_seed": train_seed,
+                  "seed_set": seed_set, "execute_steps": execute_steps, "approach_execute_steps": approach_execute_steps,
                   **episode_ends(rows), "cpu": torch.backends.cpu.get_cpu_capability(), **timings,
                   "eval_s": round(time.perf_counter() - t2, 1)}
         emit(result, out / "results.jsonl")

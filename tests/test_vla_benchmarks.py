@@ -43,6 +43,16 @@ def test_single_task_then_a_fine_tune_that_keeps_grasp_views(tmp_path):
     assert result.exit_code == 0, result.output
     row = json.loads((tmp_path / "ft" / "results.jsonl").read_text().splitlines()[-1])
     assert row["keep_grasp"] == 2 and row["variant"] == "control" and row["episodes"] == 1
+    # or every view the source kept (its reset and grasp views), evaluated at another cadence
+    result = CliRunner().invoke(relabel.main, ["--src", str(src), "--out", str(tmp_path / "ft2"), "--variant", "control",
+                                               "--steps", "2", "--keep-source", "--keep-batch", "2", "--eval", "1,0",
+                                               "--execute-steps", "5"])
+    assert result.exit_code == 0, result.output
+    row = json.loads((tmp_path / "ft2" / "results.jsonl").read_text().splitlines()[-1])
+    assert row["keep_source"] and row["execute_steps"] == 5 and row["approach_execute_steps"] == 2
+    bad = CliRunner().invoke(relabel.main, ["--src", str(src), "--out", str(tmp_path / "x"), "--variant", "control",
+                                            "--keep-source", "--keep-grasp", "2"])
+    assert bad.exit_code != 0 and "not both" in bad.output and not (tmp_path / "x").exists()
     # a source trained without the goal loss has no goal head to keep reading with
     plain = tmp_path / "plain"
     result = CliRunner().invoke(single.main, ["--task", "ethernet", "--out", str(plain), "--demos", "2,0", "--corpus", "0,0",
@@ -62,6 +72,13 @@ def test_single_task_then_a_fine_tune_that_keeps_grasp_views(tmp_path):
     bad = CliRunner().invoke(relabel.main, ["--src", str(plain), "--out", str(tmp_path / "x"), "--variant", "control",
                                             "--keep-grasp", "2"])
     assert bad.exit_code != 0 and "--keep-grasp" in bad.output
+    bare = tmp_path / "bare"  # the source's VLA without its views
+    bare.mkdir()
+    for name in ("train.json", "vla.pt"):
+        (bare / name).write_bytes((src / name).read_bytes())
+    bad = CliRunner().invoke(relabel.main, ["--src", str(bare), "--out", str(tmp_path / "x"), "--variant", "control",
+                                            "--keep-source"])
+    assert bad.exit_code != 0 and "kept no views" in bad.output
 
 
 def test_arrival_reads_the_goal_head_against_the_operator(tmp_path, monkeypatch):
