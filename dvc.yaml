@@ -316,6 +316,9 @@ stages:
       # drawn by the top-level plots "learning curves: ..." (one panel per task, a series per method)
       - reports/metrics/curves.csv:
           cache: false
+      # where the base VLA's eval_base episodes end, per task (the report's base-VLA table)
+      - reports/metrics/base_vla.json:
+          cache: false
     metrics:
       # what `dvc metrics show` / `dvc exp show` print: success and throughput per task x setting x method
       - reports/metrics/headline.json:
@@ -378,6 +381,7 @@ stages:
       - reports/metrics/episodes.parquet
       - reports/metrics/summary.json
       - reports/metrics/curves.csv
+      - reports/metrics/base_vla.json
       - reports/videos
       - reports/tasks
       # teleop medians (the speed figure's fallback), one per task in generate_demos.tasks

@@ -9,8 +9,9 @@ it gathers, checks and aggregates (rlt.eval.aggregate.evaluate). A run whose met
 not say `done` is left out (and named); no base evaluation or no finished run at all is an error
 that names what is missing. Writes reports/metrics/: episodes.parquet (one row per evaluation
 episode), per_seed.csv, summary.csv, summary.json (every cell of the report's tables),
-headline.json (the DVC metrics: success and throughput per task, setting and method) and
-curves.csv (every evaluation round: the learning curves, DVC plots).
+headline.json (the DVC metrics: success and throughput per task, setting and method),
+curves.csv (every evaluation round: the learning curves, DVC plots) and base_vla.json (where the
+base VLA's episodes end: per phase and outcome, hand-overs, other cadences).
 """
 
 from __future__ import annotations
@@ -49,6 +50,7 @@ def main(base_dir: str, runs_dirs: tuple[str, ...], out_dir: str) -> None:
         write_csv(df, out / f"{name}.csv")
     write_json(out / "summary.json", summary_nested(ev.summary))
     write_json(out / "headline.json", headline(ev.summary))
+    write_json(out / "base_vla.json", ev.base_vla)
     click.echo(ev.summary[["task", "setting", "method", "seeds", "episodes", "success_rate",
                            "throughput_per_10min"]].to_string(index=False), err=True)
 

@@ -62,6 +62,13 @@ def results(tmp_path):
     pd.DataFrame([{"task": "ethernet", "method": "base", "episode": i, "interventions": 0, "seed": 1_000_000 + i,
                    "setting": "critical", "success": i % 3 == 0, "failure": False, "steps": 300, "seconds": 6.0,
                    "critical_seconds": 6.0, "wall_seconds": 1.0} for i in range(6)]).to_parquet(base / "episodes.parquet")
+    ends = {"outcomes": {"success": 2, "timeout": 3, "bent_pins": 1}, "furthest_phase": {"critical": 6}, "handover_rate": 1.0}
+    (base / "metrics.json").write_text(json.dumps({
+        "task": "ethernet", "execute_steps": 10, "approach_execute_steps": 2,
+        "settings": {"critical": {"episodes": 6, "success_rate": 2 / 6}},
+        "episode_ends": {"critical": ends},
+        "critical_by_cadence": {"2": {"episodes": 6, "success_rate": 0.5,
+                                      "ends": {**ends, "outcomes": {"success": 3, "timeout": 3}}}}}))
     runs = tmp_path / "data" / "runs"
     for method, root in (("rlt", runs / "rlt"), ("rlt_no_bc", runs / "ablations" / "rlt_no_bc"),
                          ("dsrl", runs / "baselines" / "dsrl")):
@@ -182,6 +189,10 @@ def test_evaluate_and_report_stages(results, monkeypatch):
     assert {p.stem for p in (results / "reports/figures").glob("*.png")} == set(FIGURES)
     text = (results / "reports/README.md").read_text()
     assert "RLT (ours)" in text and "What differs from the paper" in text
+    # where the base's episodes end, at eval_base's cadence and at its other one
+    assert json.loads((results / "reports/metrics/base_vla.json").read_text())["ethernet"]["critical_by_cadence"]["2"]["success_rate"] == 0.5
+    assert "| ethernet | critical | - / 10 | 6 | 0.33 | 1.00 | 6 critical | 3 timeout, 2 success, 1 bent_pins |" in text
+    assert "| ethernet | critical | - / 2 | 6 | 0.50 | 1.00 | 6 critical | 3 success, 3 timeout |" in text
     assert "placeholder" not in text.lower()
     # the report's tables are summary.json, cell by cell
     assert assert_tables_equal_summary_json(text, summary) >= 5
@@ -198,6 +209,15 @@ def test_committed_report_tables_equal_committed_summary_json():
         pytest.skip("no committed report")
     assert assert_tables_equal_summary_json(readme.read_text(), json.loads(summary.read_text())) > 0
     assert "placeholder" not in readme.read_text().lower()
+
+
+def test_base_vla_ends_needs_episode_ends(tmp_path):
+    from rlt.eval.aggregate import MissingResultsError, base_vla_ends
+
+    (tmp_path / "screw").mkdir()
+    (tmp_path / "screw" / "metrics.json").write_text(json.dumps({"task": "screw", "settings": {}}))
+    with pytest.raises(MissingResultsError, match="screw/metrics.json has no episode_ends"):
+        base_vla_ends(tmp_path)
 
 
 def test_evaluate_without_base_fails_clearly(tmp_path, monkeypatch):

@@ -79,6 +79,31 @@ def load_base_episodes(base_dir: Path | str) -> pd.DataFrame:
     return _unify(pd.concat(frames, ignore_index=True)) if frames else pd.DataFrame(columns=EPISODE_COLUMNS)
 
 
+def base_vla_ends(base_dir: Path | str) -> dict:
+    """Per task, where the base VLA's eval_base episodes end (its metrics.json): for each setting
+    the episodes, success rate, cadences and `rlt.eval.metrics.episode_ends` (outcomes, furthest
+    phase, hand-over rate), and the critical phase again at `critical_by_cadence`'s other cadences.
+    What the report's base-VLA table shows: upstream of RL, whether the base reaches and finishes
+    the critical phase. Tasks without a metrics.json are left out."""
+    out = {}
+    for p in sorted(Path(base_dir).glob("*/metrics.json")):
+        m = json.loads(p.read_text())
+        task = m.get("task", p.parent.name)
+        if "episode_ends" not in m:
+            raise MissingResultsError(f"{p.as_posix()} has no episode_ends (written by an older eval_base: run it again)")
+        ends = m["episode_ends"]
+        rows = {setting: {"episodes": r["episodes"], "success_rate": r["success_rate"],
+                          "execute_steps": m.get("execute_steps"),
+                          "approach_execute_steps": m.get("approach_execute_steps", m.get("execute_steps")),
+                          **ends.get(setting, {})}
+                for setting, r in m.get("settings", {}).items()}
+        rows["critical_by_cadence"] = {
+            c: {"episodes": r["episodes"], "success_rate": r["success_rate"], **r["ends"]}
+            for c, r in m.get("critical_by_cadence", {}).items()}
+        out[task] = rows
+    return out
+
+
 def run_eval_files(runs_root: Path | str) -> list[Path]:
     return sorted(Path(runs_root).glob("**/eval.parquet"))
 
@@ -290,6 +315,7 @@ class Evaluation:
     summary: pd.DataFrame
     curves: pd.DataFrame  # every evaluation round of every finished run
     runs: RunScan  # the runs used (finished) and left out (unfinished)
+    base_vla: dict = field(default_factory=dict)  # base_vla_ends: where the base's episodes end
 
 
 def evaluate(base_dir: Path | str, runs_roots: list[Path | str]) -> Evaluation:
@@ -311,4 +337,4 @@ def evaluate(base_dir: Path | str, runs_roots: list[Path | str]) -> Evaluation:
     episodes = collect_final_episodes(base_dir, runs_roots, rounds)
     episodes = pd.concat([episodes, paired_base(episodes)], ignore_index=True)
     curves = training_curves(pd.concat(rounds, ignore_index=True))
-    return Evaluation(episodes, per_seed(episodes), aggregate(episodes), curves, scan)
+    return Evaluation(episodes, per_seed(episodes), aggregate(episodes), curves, scan, base_vla_ends(base_dir))

@@ -4,7 +4,8 @@ figure (rlt.report.figures), write reports/README.md (rlt.report.readme).
     build_report(metrics_dir, report_dir, demos_dir=..., demos_report_dir=...)
 
 Inputs: <metrics_dir>/summary.json (every table cell), episodes.parquet (the speed figure's
-per-episode durations), curves.csv (the learning curves); the teleoperator's per-episode
+per-episode durations), curves.csv (the learning curves), base_vla.json (where the base VLA's
+episodes end; a metrics dir from before it existed gets a line saying so); the teleoperator's per-episode
 critical-phase durations from <demos_dir>/<task>/meta/episodes.jsonl when the demos are there,
 else only the teleop medians of <demos_report_dir>/<task>.json (the generate_demos reports).
 """
@@ -68,7 +69,9 @@ def load_tables(metrics_dir: Path | str, demos_dir: Path | str, demos_report_dir
     if missing:
         raise FileNotFoundError(f"missing input {', '.join(missing)} (run the evaluate stage first: dvc repro evaluate)")
     episodes = pd.read_parquet(m / "episodes.parquet")
+    base_vla = json.loads((m / "base_vla.json").read_text()) if (m / "base_vla.json").exists() else None
     return {"summary": summary_from_json(json.loads((m / "summary.json").read_text())),
+            "base_vla": base_vla,
             "curves": pd.read_csv(m / "curves.csv"),
             "durations": pd.concat([teleop_durations(demos_dir), policy_durations(episodes)], ignore_index=True),
             "teleop_stats": teleop_stats(demos_report_dir)}
@@ -104,6 +107,7 @@ def build_report(metrics_dir: Path | str = "reports/metrics", report_dir: Path |
              for r in s.sort_values(["task", "method", "setting"]).itertuples()
              if r.method not in ("base", "base_paired")]
     text = render_readme(s, report, fig_dir, report / "videos", notes, tasks_dir=report / "tasks", note=note,
+                         base_vla=tables["base_vla"],
                          teleop_per_episode=bool((tables["durations"]["source"] == "teleop").any()))
     tmp = report / ".README.md.tmp"
     tmp.write_text(text)

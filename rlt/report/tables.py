@@ -72,3 +72,33 @@ def comparisons(summary: pd.DataFrame) -> str:
                      f"10 min ({ratio_text(r['throughput_per_10min'], base['throughput_per_10min'])}); "
                      f"{int(r['seeds'])} RLT seeds.")
     return "\n".join(lines) if lines else "_no RLT runs yet_"
+
+
+def _counts(d: dict) -> str:
+    """{"timeout": 16, "hand_under_table": 4} -> "16 timeout, 4 hand_under_table" (most first)."""
+    return ", ".join(f"{n} {k}" for k, n in sorted(d.items(), key=lambda kv: (-kv[1], kv[0]))) or "-"
+
+
+BASE_HEADER = ("| task | setting | re-plans every (approach / critical) | episodes | success | handed over | "
+               "furthest phase | episode ends |\n|---|---|---|---|---|---|---|---|")
+
+
+def base_vla_table(base: dict) -> str:
+    """Where the base VLA's eval_base episodes end, per task and setting (rlt.eval.aggregate.base_vla_ends):
+    success, how often the critical-phase detector handed over, the furthest phase reached and the
+    outcomes; the critical phase again at eval_base's other cadences (`also_execute_steps`)."""
+    lines = []
+    for task in sorted(base, key=lambda t: (TASK_ORDER.index(t) if t in TASK_ORDER else 99, t)):
+        rows = base[task]
+        for setting in ("critical", "full"):
+            r = rows.get(setting)
+            if r is None:
+                continue
+            cadence = f"{r['approach_execute_steps']} / {r['execute_steps']}" if setting == "full" else f"- / {r['execute_steps']}"
+            lines.append(f"| {task} | {setting} | {cadence} | {r['episodes']} | {r['success_rate']:.2f} | "
+                         f"{r['handover_rate']:.2f} | {_counts(r['furthest_phase'])} | {_counts(r['outcomes'])} |")
+            if setting == "critical":
+                for c, a in sorted(rows.get("critical_by_cadence", {}).items(), key=lambda kv: int(kv[0])):
+                    lines.append(f"| {task} | critical | - / {c} | {a['episodes']} | {a['success_rate']:.2f} | "
+                                 f"{a['handover_rate']:.2f} | {_counts(a['furthest_phase'])} | {_counts(a['outcomes'])} |")
+    return "\n".join([BASE_HEADER, *lines]) if lines else "_no eval_base metrics.json_"
