@@ -80,34 +80,38 @@ stages:
           cache: false
 
   pretrain_vla:
-    cmd: python stages/pretrain_vla.py
-    deps:
-      - stages/pretrain_vla.py
-      - rlt/utils.py
-      - rlt/config.py
-      - rlt/vla
-      - rlt/data  # the demo dataset reader
-      - stages/_common.py
-      # one per task in pretrain_vla.tasks (DVC cannot expand a params list into deps)
-      - data/demos/ethernet
-      - data/demos/charger
-      - data/demos/screw
-      - data/demos/zip_tie
-      - data/corpus/ethernet
-      - data/corpus/charger
-      - data/corpus/screw
-      - data/corpus/zip_tie
-    params:
-      - pretrain_vla
-    outs:
-      - data/vla/base.pt
-      - reports/vla/pretrain.json:
-          cache: false
-    plots:
-      - reports/vla/pretrain_loss.csv:
-          cache: false
-          x: step
-          y: loss
+    # one stage per base VLA (pretrain_vla.bases): "generalist" on every task, or a task's own
+    foreach: ${pretrain_vla.bases}
+    do:
+      cmd: python stages/pretrain_vla.py --base ${item}
+      deps:
+        - stages/pretrain_vla.py
+        - rlt/utils.py
+        - rlt/config.py
+        - rlt/vla
+        - rlt/data  # the demo dataset reader
+        - stages/_common.py
+        # one per task in pretrain_vla.tasks (DVC cannot expand a params list into deps); a task's
+        # own base reads only its own
+        - data/demos/ethernet
+        - data/demos/charger
+        - data/demos/screw
+        - data/demos/zip_tie
+        - data/corpus/ethernet
+        - data/corpus/charger
+        - data/corpus/screw
+        - data/corpus/zip_tie
+      params:
+        - pretrain_vla
+      outs:
+        - data/vla/base/${item}.pt
+        - reports/vla/pretrain/${item}.json:
+            cache: false
+      plots:
+        - reports/vla/pretrain/${item}_loss.csv:
+            cache: false
+            x: step
+            y: loss
 
   pretrain_resnet:
     cmd: python stages/pretrain_resnet.py
@@ -148,10 +152,12 @@ stages:
         - rlt/vla
         - rlt/rl_token
         - stages/_common.py
-        - data/vla/base.pt
+        # the task's own base or the generalist (pretrain_vla.base_for): DVC runs this after every pretrain_vla stage
+        - data/vla/base
         - data/demos/${item}
       params:
         - finetune_vla
+        - pretrain_vla.bases  # which base the task starts from
       outs:
         - data/vla/${item}.pt
         - data/vla/${item}_rl_token.pt

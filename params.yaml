@@ -47,6 +47,12 @@ generate_corpus:  # rlt.data.corpus.CorpusConfig: the pretraining corpus (stands
 
 pretrain_vla:  # rlt.vla.recipes.PretrainConfig
   tasks: [ethernet, charger, screw, zip_tie]  # multi-task, language-conditioned generalist
+  # The base VLAs (dvc.yaml runs one pretrain_vla stage each; finetune_vla starts a task from its own
+  # base when listed, else from the generalist): "generalist", pi0's recipe, and/or task names, one
+  # base per task on its own demos and corpus. Single-task bases seated more plugs than the four-task
+  # generalist on Ethernet (7/20 vs 0/20 critical at 5000 vs 6000 steps, docs/findings.md, 2026-12-18,
+  # night) but cost about a training run per task; the paper profile makes them.
+  bases: [generalist]
   use_corpus: true  # also train on data/corpus/<task>: pi0's recipe, a long generalist pretraining
   model: {}  # rlt.vla.model.VLAConfig overrides (defaults: d=128, 4 layers, 64x64, H=50, 10 flow steps)
   train:  # rlt.vla.train.TrainConfig

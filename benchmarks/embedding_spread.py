@@ -3,7 +3,7 @@ them, vary across held-out critical-phase demo frames, per task.
 
 An RL state that barely changes between frames cannot tell the actor-critic what differs
 between them. Prints, per task: std across frames / mean |z| (overall, per camera's tokens and
-for the proprio token), the same overall spread for the pretrained generalist VLA (base.pt) on
+for the proprio token), the same overall spread for the pretrained generalist VLA (data/vla/base/generalist.pt) on
 the same frames, the RL token's mean per-feature std, and how much the frames themselves vary
 (pixel std, right-hand position std) so that a small spread can be told from similar frames.
 
@@ -33,7 +33,7 @@ def main():
     p.add_argument("--heldout-frac", type=float, default=0.1, help="as finetune_vla.heldout_frac")
     args = p.parse_args()
     torch.set_num_threads(1)
-    base = load_vla(Path("data/vla") / "base.pt")
+    base = load_vla(Path("data/vla/base") / "generalist.pt")
     base.eval()
     for task in args.tasks:
         vla, tok = load_vla_and_rl_token(Path("data/vla") / f"{task}.pt", Path("data/vla") / f"{task}_rl_token.pt", "cpu")

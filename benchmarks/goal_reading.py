@@ -11,7 +11,7 @@ For each checkpoint (a VLA or a perception checkpoint), `rlt.vla.perception.goal
 - `--resets` critical-phase reset views (`render_views`, seed stream 1), read as perception
   pretraining's held-out check reads them (`goal_errors`: median error x / y mm, rz deg), so a
   recipe that teaches the grasp can be checked for what it does to the reading at the critical phase;
-- `--mouth` mouth views (`render_mouth_views`, seed stream 1; Ethernet): the plug just above the
+- `--mouth` mouth views (`render_mouth_views`, seed stream 1; Ethernet and charger): the plug just above the
   port, the port moved off it by up to 3 mm and 0.05 rad, where the insertion is decided (goal_errors
   and goal_reading's correlation: the labels span only millimetres there);
 - with `--learner`, a dataset that `benchmarks/vla_relabel.py --mode relabel --operator-share 0`

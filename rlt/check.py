@@ -107,6 +107,13 @@ def check_params(params: dict, where: str = "params.yaml") -> list[str]:
         if missing:
             problems.append(f"{where}: pretrain_vla.tasks: {missing} have no corpus (not in generate_corpus.tasks); "
                             f"add them there or set pretrain_vla.use_corpus: false")
+    bases = pre.get("bases", ["generalist"])
+    section_ok = not any(f"{where}: pretrain_vla:" in q for q in problems)
+    if section_ok and isinstance(bases, (list, tuple)) and "generalist" not in bases:  # finetune_vla: every demos task
+        orphans = [t for t in _get(params, "generate_demos.tasks") or [] if t not in bases]
+        if orphans:
+            problems.append(f"{where}: pretrain_vla.bases: {orphans} (generate_demos.tasks, each fine-tuned) have no "
+                            f"base; add them or 'generalist'")
     return problems
 
 
@@ -127,13 +134,14 @@ def dvc_deps_problems(params: dict, dvc_yaml: str | Path) -> list[str]:
     for stage, key in PER_TASK_DEPS.items():
         if stage not in stages:
             continue
+        spec = stages[stage].get("do", stages[stage])  # a foreach stage's deps are its template's
         wanted = _get(params, key)
         if not isinstance(wanted, (list, tuple)):
             continue
         # Deps grouped by family (data/demos/<task>, data/corpus/<task>, reports/demos/<task>.json):
         # every family that names some task must name each wanted one.
         families: dict[str, set[str]] = {}
-        for d in map(Path, stages[stage].get("deps", [])):
+        for d in map(Path, spec.get("deps", [])):
             for t in TASKS:
                 if t in d.parts or d.name == f"{t}.json":
                     families.setdefault(str(d).replace(t, "<task>"), set()).add(t)

@@ -60,7 +60,7 @@ def test_check_lists_every_problem_with_its_key(tmp_path):
 
 def test_check_names_the_per_task_deps_dvc_yaml_must_spell_out(tmp_path):
     dvc = yaml.safe_load((ROOT / "dvc.yaml").read_text())
-    dvc["stages"]["pretrain_vla"]["deps"].remove("data/demos/screw")  # a task's files left out
+    dvc["stages"]["pretrain_vla"]["do"]["deps"].remove("data/demos/screw")  # a task's files left out
     (tmp_path / "dvc.yaml").write_text(yaml.safe_dump(dvc))
     path = write_params(tmp_path, lambda p: p["generate_demos"].update(tasks=["ethernet", "charger", "screw"]))
     r = CliRunner().invoke(cli, ["check", "--params", str(path)])

@@ -115,7 +115,7 @@ def test_mouth_views_need_an_opening():
     with pytest.raises(ValueError, match="mouth views exist"):
         render_mouth_views("screw", 1, 32)
     with pytest.raises(ValueError, match="mouth_views"):
-        PretrainConfig(tasks=("charger", "screw"), perception=PerceptionConfig(mouth_views=2))
+        PretrainConfig(tasks=("screw", "charger"), bases=("screw",), perception=PerceptionConfig(mouth_views=2))
     with pytest.raises(ValueError, match="mouth_offset"):
         PerceptionConfig(mouth_offset=0.0)
 
@@ -251,5 +251,5 @@ def test_goal_reading_reports_error_and_correlation_per_band(tmp_path):
     assert row["critical_resets"]["views"] == 4 and {"x_mm", "y_mm", "rz_deg"} <= set(row["critical_resets"])
     assert row["mouth_views"]["views"] == 3 and {"rz_deg", "0-20 mm"} <= set(row["mouth_views"])
     bad = CliRunner().invoke(load_benchmark("goal_reading").main,
-                             ["--vla", str(tmp_path / "v.pt"), "--task", "charger", "--mouth", "3"])
+                             ["--vla", str(tmp_path / "v.pt"), "--task", "screw", "--mouth", "3"])
     assert bad.exit_code != 0 and "--mouth" in bad.output

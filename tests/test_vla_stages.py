@@ -52,9 +52,9 @@ def pipeline(tmp_path_factory):
     p = ["--params", str(params)]
     invoke(generate_demos.main, ["--task", "ethernet", *p, "--out-dir", str(tmp / "demos"),
                                  "--report-dir", str(tmp / "rep"), "--no-progress"])
-    invoke(pretrain_vla.main, [*p, "--demos", str(tmp / "demos"), "--out", str(tmp / "vla" / "base.pt"),
-                               "--report-dir", str(tmp / "rep")])
-    invoke(finetune_vla.main, ["--task", "ethernet", *p, "--base", str(tmp / "vla" / "base.pt"),
+    invoke(pretrain_vla.main, [*p, "--demos", str(tmp / "demos"), "--out-dir", str(tmp / "vla" / "base"),
+                               "--report-dir", str(tmp / "rep" / "pretrain")])
+    invoke(finetune_vla.main, ["--task", "ethernet", *p, "--base-dir", str(tmp / "vla" / "base"),  # the generalist
                                "--demos", str(tmp / "demos"), "--out-dir", str(tmp / "vla"),
                                "--report-dir", str(tmp / "rep")])
     return tmp, params
@@ -62,11 +62,13 @@ def pipeline(tmp_path_factory):
 
 def test_pretrain_and_finetune_write_checkpoints_and_reports(pipeline):
     tmp, _ = pipeline
-    pre = json.loads((tmp / "rep" / "pretrain.json").read_text())
+    pre = json.loads((tmp / "rep" / "pretrain" / "generalist.json").read_text())
     # perception pretraining ran first (resets and grasp views), and its views stayed in the goal loss
     assert pre["perception_views"] == 6 and pre["perception_steps"] == 2 and pre["perception_keep_batch"] == 2
-    assert pre["steps"] == 4 and pre["frames"] > 0 and pre["vla_hash"] == load_vla(tmp / "vla" / "base.pt").checkpoint_hash
-    assert (tmp / "rep" / "pretrain_loss.csv").read_text().startswith("step,")
+    base = tmp / "vla" / "base" / "generalist.pt"
+    assert pre["steps"] == 4 and pre["frames"] > 0 and pre["vla_hash"] == load_vla(base).checkpoint_hash
+    assert pre["base"] == "generalist" and pre["tasks"] == ["ethernet"]
+    assert (tmp / "rep" / "pretrain" / "generalist_loss.csv").read_text().startswith("step,")
     m = json.loads((tmp / "rep" / "ethernet" / "metrics.json").read_text())
     assert m["base_vla_hash"] == pre["vla_hash"] and m["heldout_episodes"] == 1
     for k in ("no_ctx/loss_true", "no_ctx/loss_zero", "no_ctx/loss_shuffled"):
@@ -75,7 +77,7 @@ def test_pretrain_and_finetune_write_checkpoints_and_reports(pipeline):
     assert tok.vla_hash == vla.checkpoint_hash == m["vla_hash"]
     # The RL token refuses the base VLA: it was trained against the fine-tuned one.
     with pytest.raises(CheckpointMismatchError):
-        load_rl_token(tmp / "vla" / "ethernet_rl_token.pt", vla=load_vla(tmp / "vla" / "base.pt"))
+        load_rl_token(tmp / "vla" / "ethernet_rl_token.pt", vla=load_vla(base))
 
 
 def test_checkpoint_round_trip_is_bit_identical(pipeline):
@@ -124,15 +126,46 @@ def test_evaluate_vla_reports_progress_per_episode_from_any_worker(pipeline, wor
     assert sorted(r["seed"] for r in seen) == [r["seed"] for r in rows] and len(rows) == 3
 
 
+def test_a_task_with_its_own_base_is_fine_tuned_from_it(pipeline, tmp_path):
+    """pretrain_vla.bases with a task name: that task's own base VLA (its demos alone), and
+    finetune_vla starts the task from it, not from the generalist; a base not in the list is refused."""
+    import finetune_vla
+    import pretrain_vla
+
+    tmp, params = pipeline
+    own = yaml.safe_load(params.read_text())
+    own["pretrain_vla"]["bases"] = ["generalist", "ethernet"]
+    own["pretrain_vla"]["perception"] = {}
+    own["finetune_vla"]["train"]["steps"] = 1
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(own))
+    p = ["--params", str(path), "--demos", str(tmp / "demos")]
+    invoke(pretrain_vla.main, [*p, "--base", "ethernet", "--out-dir", str(tmp_path / "base"),
+                               "--report-dir", str(tmp_path / "rep")])
+    pre = json.loads((tmp_path / "rep" / "ethernet.json").read_text())
+    assert pre["base"] == "ethernet" and pre["tasks"] == ["ethernet"]
+    invoke(finetune_vla.main, ["--task", "ethernet", *p, "--base-dir", str(tmp_path / "base"),
+                               "--out-dir", str(tmp_path / "vla"), "--report-dir", str(tmp_path / "rep")])
+    assert json.loads((tmp_path / "rep" / "ethernet" / "metrics.json").read_text())["base_vla_hash"] == pre["vla_hash"]
+    bad = CliRunner().invoke(pretrain_vla.main, [*p, "--base", "screw", "--out-dir", str(tmp_path / "x")])
+    assert bad.exit_code != 0 and "not in pretrain_vla.bases" in bad.output and not (tmp_path / "x").exists()
+    own["pretrain_vla"]["bases"] = ["ethernet"]  # no generalist, no charger base
+    own["pretrain_vla"]["tasks"] = ["ethernet", "charger"]
+    path.write_text(yaml.safe_dump(own))
+    bad = CliRunner().invoke(finetune_vla.main, ["--task", "charger", *p, "--base-dir", str(tmp_path / "base"),
+                                                 "--out-dir", str(tmp_path / "y")])
+    assert bad.exit_code != 0 and "no base for 'charger'" in bad.output and not (tmp_path / "y").exists()
+
+
 def test_pretrain_stops_on_params_typo_before_work(tmp_path):
     import pretrain_vla
 
     params = tmp_path / "params.yaml"
     params.write_text(yaml.safe_dump({"pretrain_vla": {"train": {"stpes": 3}}}))
     result = CliRunner().invoke(pretrain_vla.main, ["--params", str(params), "--demos", str(tmp_path / "none"),
-                                                    "--out", str(tmp_path / "base.pt")])
+                                                    "--out-dir", str(tmp_path / "base")])
     assert result.exit_code != 0 and "stpes" in result.output
-    assert not (tmp_path / "base.pt").exists()
+    assert not (tmp_path / "base").exists()
 
 
 def test_pretrain_names_missing_demos(tmp_path):
@@ -141,7 +174,7 @@ def test_pretrain_names_missing_demos(tmp_path):
     params = tmp_path / "params.yaml"
     params.write_text(yaml.safe_dump({"pretrain_vla": {"tasks": ["ethernet"]}}))
     result = CliRunner().invoke(pretrain_vla.main, ["--params", str(params), "--demos", str(tmp_path / "none"),
-                                                    "--out", str(tmp_path / "base.pt")])
+                                                    "--out-dir", str(tmp_path / "base")])
     assert result.exit_code != 0 and "missing input" in result.output and "ethernet" in result.output
 
 

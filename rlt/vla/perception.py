@@ -78,7 +78,8 @@ class PerceptionConfig:
     # views per task just above the opening, the opening moved off the held part (`mouth_views`):
     # where the insertion is decided the demos' labels hardly vary (the operator is aligned by
     # then): perception on reset views alone read these views to 7 mm in y and 3 deg, with them
-    # to 0.5 mm and 0.5 deg (docs/findings.md, 2026-12-21, evening). Ethernet only for now.
+    # to 0.5 mm and 0.5 deg (docs/findings.md, 2026-12-21, evening). Only the tasks with an
+    # opening have them (MOUTH_TASKS: Ethernet, charger).
     mouth_views: int = 0
     mouth_offset: float = 0.003  # m: the largest sideways move of the opening, along x and y
     mouth_yaw: float = 0.05  # rad: the largest turn of the opening about its axis
@@ -301,16 +302,16 @@ def render_mouth_views(task: str, n: int, image_size: int, seed: int = 0, max_of
 
 def collect_views(tasks, cfg: PerceptionConfig, image_size: int, workers: int = 1) -> list[dict[str, Any]]:
     """Every task's views (one dict per task and kind of view: critical resets, full-task resets,
-    grasp views, mouth views), in that order. With `workers` > 1 the kinds render in as many processes at
+    grasp views, mouth views (tasks with an opening)), in that order. With `workers` > 1 the kinds render in as many processes at
     once (each kind is deterministic on its own, so the views are the same for any `workers`)."""
     jobs = [partial(render_views, task, setting, n, image_size, cfg.seed, cfg.rollout_steps, cfg.rollout_share)
             for task in tasks for setting, n in (("critical", cfg.resets_critical), ("full", cfg.resets_full)) if n > 0]
     if cfg.grasp_views:
         jobs += [partial(render_grasp_views, task, cfg.grasp_views, image_size, cfg.seed, cfg.grasp_offset)
                  for task in tasks]
-    if cfg.mouth_views:
+    if cfg.mouth_views:  # the tasks with an opening (MOUTH_TASKS); the others have no mouth views
         jobs += [partial(render_mouth_views, task, cfg.mouth_views, image_size, cfg.seed, cfg.mouth_offset, cfg.mouth_yaw)
-                 for task in tasks]
+                 for task in tasks if task in MOUTH_TASKS]
     if workers <= 1 or len(jobs) <= 1:
         return [job() for job in jobs]
     with mp.get_context("spawn").Pool(min(workers, len(jobs))) as pool:
