@@ -3,18 +3,18 @@
 generate_demos: {episodes_critical: 200, episodes_full: 50}
 # 2.5x the default corpus's 119,751 image frames: ~11 GB as uint8 in pretraining's memory
 generate_corpus: {episodes_critical: 500, episodes_full: 125}
-# Perception pretraining first (rlt.vla.perception): on single-task Ethernet it took the base from 20-23
-# to 47-56 of 100 critical episodes, with goal conditioning (docs/findings.md, 2026-12-20, late night);
-# on the charger it did not help (11 -> 4 of 100); not yet measured for the four-task generalist.
-# Its full-task views: single-task Ethernet with 2000 of them and 200 full-task corpus episodes at 5000
-# steps still never grasped (0/20 handed over; docs/findings.md, 2026-12-21); kept for the longer run.
-# Grasp views (the hand moved off the part before the grasp), kept in the goal loss through the VLA's
-# training (keep_batch): single-task Ethernet from scratch 23/100 critical and 22/100 full-task
-# handoffs against 3/50 and 11/50 without keeping (docs/findings.md, 2026-12-21, afternoon).
+# One base VLA per task (pretrain_vla.bases; its own demos and corpus), the recipe that measured best here:
+# single-task Ethernet bases with goal conditioning, perception pretraining on reset and mouth views and those
+# views kept in the goal loss seated 96/200 critical episodes against 91/300 with reset views alone (5000
+# steps, 50 demos + 200 corpus episodes; docs/findings.md, 2026-12-21, night), where the four-task generalist
+# of the default seats 0-1/50. Grasp views (the hand moved off the part before the grasp), kept the same way,
+# took a single-task Ethernet base's full-task hand-overs from 11/50 to 22/100 (2026-12-21, afternoon).
+# Mouth views exist for Ethernet and the charger (the tasks with an opening); screw and zip tie get the rest.
 pretrain_vla:
-  train: {steps: 30000, goal_weight: 1.0}
+  bases: [ethernet, charger, screw, zip_tie]
+  train: {steps: 10000, goal_weight: 1.0}
   model: {goal_conditioning: true}
-  perception: {steps: 10000, resets_critical: 6000, resets_full: 1000, grasp_views: 3000, keep_batch: 16}
+  perception: {steps: 3000, resets_critical: 6000, grasp_views: 3000, mouth_views: 3000, keep_batch: 16}
 finetune_vla: {train: {steps: 5000, alpha: 1.0}}  # the paper fine-tunes the VLA with its RL token
 eval_base: {episodes_full: 50}
 train_online:

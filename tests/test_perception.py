@@ -115,7 +115,7 @@ def test_mouth_views_need_an_opening():
     with pytest.raises(ValueError, match="mouth views exist"):
         render_mouth_views("screw", 1, 32)
     with pytest.raises(ValueError, match="mouth_views"):
-        PretrainConfig(tasks=("screw", "charger"), bases=("screw",), perception=PerceptionConfig(mouth_views=2))
+        PretrainConfig(tasks=("screw",), perception=PerceptionConfig(mouth_views=2))
     with pytest.raises(ValueError, match="mouth_offset"):
         PerceptionConfig(mouth_offset=0.0)
 

@@ -66,10 +66,10 @@ class PretrainConfig:
         if self.perception.keep_batch and not self.train.goal_weight > 0:
             raise ValueError("perception.keep_batch adds goal-loss batches: train.goal_weight must be > 0, "
                              f"got {self.train.goal_weight!r}")
-        no_mouth = [b for b in self.bases if not set(self.base_tasks(b)) & set(MOUTH_TASKS)]
-        if self.perception.mouth_views and no_mouth:  # tasks without an opening just have none
-            raise ValueError(f"perception.mouth_views: mouth views exist for {list(MOUTH_TASKS)}; the bases "
-                             f"{no_mouth} have no such task")
+        # tasks without an opening (a base of one: all its tasks) just have no mouth views
+        if self.perception.mouth_views and not set(self.tasks) & set(MOUTH_TASKS):
+            raise ValueError(f"perception.mouth_views: mouth views exist for {list(MOUTH_TASKS)}, none of tasks "
+                             f"{list(self.tasks)}")
         if self.model.goal_conditioning and not self.train.goal_weight > 0:  # pretrain() refuses it too, later
             raise ValueError("model.goal_conditioning needs the goal head trained: train.goal_weight must be > 0, "
                              f"got {self.train.goal_weight!r}")
