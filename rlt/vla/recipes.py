@@ -4,9 +4,9 @@
     pretrain_vla@<task>       that task's demos + corpus -> its own base VLA
 
 `PretrainConfig.bases` says which are made: the generalist (pi0's recipe: one policy pretrained on
-every task, each fine-tuned briefly) and/or one base per task (the single-task recipe, which on
-this project's 2-core budget seated more plugs than a generalist of the same steps per task:
-docs/findings.md, issue 18). A base's pretraining set is its tasks' demos plus, with `use_corpus`,
+every task, each fine-tuned briefly) and/or one base per task (the single-task recipe: on Ethernet
+a single-task base seated more plugs than the four-task generalist, at about a training run per
+task; docs/findings.md, issue 18). A base's pretraining set is its tasks' demos plus, with `use_corpus`,
 their pretraining corpus (rlt/data/corpus.py: many teleop episodes, pi0.6's broad data in
 miniature); fine-tuning (rlt.rl_token.finetune) then starts each task from its own base when there
 is one (`base_for`), else from the generalist, and sees that task's demos only.
