@@ -43,7 +43,7 @@ from vla_single_task import emit
 @click.option("--resets", default=0, show_default=True, type=click.IntRange(min=0),
               help="Critical-phase reset views (seed stream 1) read with goal_errors.")
 @click.option("--mouth", default=0, show_default=True, type=click.IntRange(min=0),
-              help="Mouth views (the port moved off the plug just above it; seed stream 1), Ethernet.")
+              help="Mouth views (the opening moved off the plug just above it; seed stream 1): Ethernet, charger.")
 @click.option("--learner", default=None, type=click.Path(exists=True, file_okay=False),
               help="The learner's relabelled frames: vla_relabel.py --mode relabel's OUT/data/<task>.")
 @click.option("--out", default=None, type=click.Path(dir_okay=False), help="Append the results here (JSON lines).")
