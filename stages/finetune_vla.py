@@ -4,8 +4,9 @@
 
 Starts from the task's base VLA: data/vla/base/<task>.pt when pretrain_vla.bases has the task,
 else data/vla/base/generalist.pt (`PretrainConfig.base_for`). Writes data/vla/<task>.pt (task
-VLA), data/vla/<task>_rl_token.pt (RL token, bound to that VLA by content hash), reports/vla/<task>/metrics.json (losses + RL-token diagnostics: held-out
-reconstruction with the true vs a zeroed vs a shuffled token) and reports/vla/<task>/loss.csv.
+VLA), data/vla/<task>_rl_token.pt (RL token, bound to that VLA by content hash),
+reports/vla/<task>/metrics.json (losses + RL-token diagnostics: held-out reconstruction with the
+true vs a zeroed vs a shuffled token) and reports/vla/<task>/loss.csv.
 """
 
 from __future__ import annotations
