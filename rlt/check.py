@@ -107,13 +107,15 @@ def check_params(params: dict, where: str = "params.yaml") -> list[str]:
         if missing:
             problems.append(f"{where}: pretrain_vla.tasks: {missing} have no corpus (not in generate_corpus.tasks); "
                             f"add them there or set pretrain_vla.use_corpus: false")
-    bases = pre.get("bases", ["generalist"])
+    from rlt.vla.recipes import GENERALIST, PretrainConfig
+
+    bases = pre.get("bases", PretrainConfig.bases)
     section_ok = not any(f"{where}: pretrain_vla:" in q for q in problems)
-    if section_ok and isinstance(bases, (list, tuple)) and "generalist" not in bases:  # finetune_vla: every demos task
+    if section_ok and isinstance(bases, (list, tuple)) and GENERALIST not in bases:  # finetune_vla: every demos task
         orphans = [t for t in _get(params, "generate_demos.tasks") or [] if t not in bases]
         if orphans:
             problems.append(f"{where}: pretrain_vla.bases: {orphans} (generate_demos.tasks, each fine-tuned) have no "
-                            f"base; add them or 'generalist'")
+                            f"base; add them or {GENERALIST!r}")
     return problems
 
 

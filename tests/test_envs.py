@@ -197,12 +197,9 @@ def test_a_slow_misaligned_press_is_a_jam_not_damage():
     assert info["task_state"]["tip_depth"] > -0.001 and peak > 20.0, (info["task_state"], peak)  # on the rim, pressing
 
 
-# task -> (the opening's body, its xy attribute on the env, the part's height above the opening,
-# a lateral offset where the operator's old step went down and the funnel does not)
-FUNNEL_TASKS = {
-    "ethernet": ("port", "port_xy", lambda env: env.plug_tip_in_port()[2], 0.0025),
-    "charger": ("strip", "socket_xy", lambda env: env.prong_tips()[:, 2].max(), 0.0015),
-}
+# task -> a lateral offset where the operator's old step went down and the funnel does not (the
+# opening itself: rlt.vla.perception.OPENINGS)
+FUNNEL_TASKS = {"ethernet": 0.0025, "charger": 0.0015}
 
 
 @pytest.mark.parametrize("task", sorted(FUNNEL_TASKS))
@@ -213,7 +210,10 @@ def test_connector_operator_aligns_before_it_descends(task):
     import mujoco
 
     require_task(task)
-    body, attr, height, offset = FUNNEL_TASKS[task]
+    from rlt.vla.perception import OPENINGS, move_opening
+
+    _, xy_attr, yaw_attr, height = OPENINGS[task]
+    offset = FUNNEL_TASKS[task]
     env = make_env(task, "critical", render=False)
     obs, info = env.reset(seed=5000)
     tel = make_teleop(env, seed=5000)
@@ -223,11 +223,9 @@ def test_connector_operator_aligns_before_it_descends(task):
         obs, _, terminated, truncated, info = env.step(tel.act(obs))
         assert not (terminated or truncated), info
     # Move the opening so that the tip (centre) is `offset` off its axis; what the operator reads moves with it.
-    yaw = env.port_yaw if task == "ethernet" else env.socket_yaw
-    centre = np.asarray(getattr(env, attr)) + probes.opening_offset(env)  # the tip (centre), world xy
-    xy = centre - np.array([np.cos(yaw), np.sin(yaw)]) * offset
-    setattr(env, attr, xy)
-    env.model.body_pos[env.model.body(body).id, :2] = xy
+    yaw = getattr(env, yaw_attr)
+    centre = np.asarray(getattr(env, xy_attr)) + probes.opening_offset(env)  # the tip (centre), world xy
+    move_opening(env, centre - np.array([np.cos(yaw), np.sin(yaw)]) * offset - getattr(env, xy_attr), 0.0)
     mujoco.mj_forward(env.model, env.data)
     if task == "charger":
         tel.committed, tel.settled = False, 0  # not yet aligned, so not committed to the descent

@@ -124,8 +124,8 @@ def base_vla_lines(base_vla: dict | None) -> list[str]:
     return ["All of eval_base's episodes (fixed seeds). RLT takes over when the critical-phase detector hands over, "
             "so a base that rarely reaches the critical phase in the full task leaves RLT nothing to refine there. "
             "*Re-plans every*: the executed chunk prefix before the hand-over (the approach) and after it; the "
-            "critical phase's rows at C = 10 are the episodes RLT is compared with, the other cadence is the base "
-            "at its best.", "", tables.base_vla_table(base_vla), ""]
+            "critical phase's first row per task (eval_base's execute_steps) holds the episodes RLT is compared "
+            "with, the other cadences are the base at its best (also_execute_steps).", "", tables.base_vla_table(base_vla), ""]
 
 
 def render_readme(summary: pd.DataFrame, report_dir: Path, fig_dir: Path, video_dir: Path,

@@ -87,18 +87,18 @@ def base_vla_table(base: dict) -> str:
     """Where the base VLA's eval_base episodes end, per task and setting (rlt.eval.aggregate.base_vla_ends):
     success, how often the critical-phase detector handed over, the furthest phase reached and the
     outcomes; the critical phase again at eval_base's other cadences (`also_execute_steps`)."""
+    def row(task, setting, cadence, r):
+        return (f"| {task} | {setting} | {cadence} | {r['episodes']} | {r['success_rate']:.2f} | "
+                f"{r['handover_rate']:.2f} | {_counts(r['furthest_phase'])} | {_counts(r['outcomes'])} |")
+
     lines = []
     for task in sorted(base, key=lambda t: (TASK_ORDER.index(t) if t in TASK_ORDER else 99, t)):
         rows = base[task]
-        for setting in ("critical", "full"):
-            r = rows.get(setting)
-            if r is None:
-                continue
-            cadence = f"{r['approach_execute_steps']} / {r['execute_steps']}" if setting == "full" else f"- / {r['execute_steps']}"
-            lines.append(f"| {task} | {setting} | {cadence} | {r['episodes']} | {r['success_rate']:.2f} | "
-                         f"{r['handover_rate']:.2f} | {_counts(r['furthest_phase'])} | {_counts(r['outcomes'])} |")
-            if setting == "critical":
-                for c, a in sorted(rows.get("critical_by_cadence", {}).items(), key=lambda kv: int(kv[0])):
-                    lines.append(f"| {task} | critical | - / {c} | {a['episodes']} | {a['success_rate']:.2f} | "
-                                 f"{a['handover_rate']:.2f} | {_counts(a['furthest_phase'])} | {_counts(a['outcomes'])} |")
+        if "critical" in rows:
+            lines.append(row(task, "critical", f"- / {rows['critical']['execute_steps']}", rows["critical"]))
+            lines += [row(task, "critical", f"- / {c}", a)
+                      for c, a in sorted(rows.get("critical_by_cadence", {}).items(), key=lambda kv: int(kv[0]))]
+        if "full" in rows:
+            r = rows["full"]
+            lines.append(row(task, "full", f"{r['approach_execute_steps']} / {r['execute_steps']}", r))
     return "\n".join([BASE_HEADER, *lines]) if lines else "_no eval_base metrics.json_"

@@ -266,10 +266,10 @@ def mouth_views(env, seeds, n: int, max_offset: float = PerceptionConfig.mouth_o
                 max_yaw: float = PerceptionConfig.mouth_yaw) -> dict[str, Any]:
     """`n` views of `env` (critical setting) just above the opening (`views_after`): the operator
     drives from the critical reset until the plug's tip (the charger's: both prongs') is a height
-    drawn in MOUTH_HEIGHTS above the mouth (by then it is aligned: its funnel), then the opening is moved sideways by up to
-    `max_offset` along x and y and turned by up to `max_yaw` (`move_opening`), and the operator's
-    goal offsets there are the label: the millimetres that decide the insertion, which the demos'
-    aligned approach never labels."""
+    drawn in MOUTH_HEIGHTS above the mouth (by then it is aligned: its funnel), then the opening is
+    moved sideways by up to `max_offset` along x and y and turned by up to `max_yaw`
+    (`move_opening`), and the operator's goal offsets there are the label: the millimetres that
+    decide the insertion, which the demos' aligned approach never labels."""
 
     above = OPENINGS[env.task_name][3]
 
@@ -302,8 +302,9 @@ def render_mouth_views(task: str, n: int, image_size: int, seed: int = 0, max_of
 
 def collect_views(tasks, cfg: PerceptionConfig, image_size: int, workers: int = 1) -> list[dict[str, Any]]:
     """Every task's views (one dict per task and kind of view: critical resets, full-task resets,
-    grasp views, mouth views (tasks with an opening)), in that order. With `workers` > 1 the kinds render in as many processes at
-    once (each kind is deterministic on its own, so the views are the same for any `workers`)."""
+    grasp views, mouth views (tasks with an opening)), in that order. With `workers` > 1 the kinds
+    render in as many processes at once (each kind is deterministic on its own, so the views are the
+    same for any `workers`)."""
     jobs = [partial(render_views, task, setting, n, image_size, cfg.seed, cfg.rollout_steps, cfg.rollout_share)
             for task in tasks for setting, n in (("critical", cfg.resets_critical), ("full", cfg.resets_full)) if n > 0]
     if cfg.grasp_views:
