@@ -141,7 +141,8 @@ def push_only(env, obs):
 @pytest.mark.parametrize("task", ALL_TASKS)
 def test_blind_plunge_fails(task):
     """A push-only policy succeeds in under 5 % of critical resets (40 here: at most 1), and on
-    the connectors it fails by damage, not by timing out: the force is what breaks them."""
+    the connectors it fails by damage, not by timing out: the force is what breaks them (charger:
+    80 of 100 other resets; the rest stop on the strip's housing beside the face)."""
     require_task(task)
     env = make_env(task, "critical", render=False)
     # 4 s is long past where a constant push settles (blocked, damaged or through in < 1.5 s).
@@ -149,7 +150,7 @@ def test_blind_plunge_fails(task):
     assert sum(i["success"] for i in infos) <= 1, f"{task}: a blind plunge seated {sum(i['success'] for i in infos)}/40"
     if task in ("ethernet", "charger"):
         damaged = sum(i["failure_reason"] in ("bent_pins", "cracked_latch", "bent_prongs") for i in infos)
-        assert damaged >= 30, f"{task}: only {damaged}/40 plunges ended in damage: {[i['failure_reason'] for i in infos]}"
+        assert damaged >= 25, f"{task}: only {damaged}/40 plunges ended in damage: {[i['failure_reason'] for i in infos]}"
 
 
 def lateral_servo(env, obs):
@@ -467,3 +468,34 @@ def test_evaluation_rows_say_where_and_how_episodes_end():
     assert rows[1]["outcome"] == "success" and rows[1]["handed_over"] and rows[1]["furthest_phase"] == "critical"
     ends = episode_ends(pd.DataFrame(rows))
     assert ends["full"]["outcomes"] == {"success": 1} and ends["critical"]["handover_rate"] == 1.0
+
+
+@pytest.mark.parametrize("task", ["ethernet", "charger"])
+def test_jaws_square_a_flat_sided_part(task):
+    """Closing on a plug turned 25 deg and 3 mm off-centre in the jaws leaves it square and
+    centred in the hand (flat pads cannot hold it askew); turned 60 deg, the jaws meet its
+    corners and do not take hold."""
+    require_task(task)
+    import mujoco
+
+    from rlt.envs.geometry import axis_angle_to_quat, quat_mul, quat_rotate
+
+    for turn, holds in ((25.0, True), (60.0, False)):
+        env = make_env(task, "full", render=False)
+        env.reset(seed=3)
+        hand_q = quat_mul(env.body_quat("plug"), axis_angle_to_quat([0, 0, np.radians(turn)]))
+        site = env._grasp_site[1]
+        target = env.site_pos("plug_grasp") + quat_rotate(hand_q, [0.003, 0, 0])
+        env.set_hand_pose("right", target - quat_rotate(hand_q, env.model.site_pos[site]), hand_q)
+        mujoco.mj_forward(env.model, env.data)
+        env._sync_targets_to_hands()
+        close = np.zeros(ACTION_DIM)
+        close[13] = 1.0
+        for _ in range(25):
+            env.step(close)
+        assert env.is_grasped("plug") == holds, turn
+        if holds:
+            rel_pos, rel_quat = env.relative_pose("plug")
+            plug_x = quat_rotate(rel_quat, [1.0, 0, 0])
+            assert np.degrees(np.arccos(np.clip(plug_x[0], -1, 1))) < 1.0
+            assert abs(rel_pos[0]) < 3e-4

@@ -33,7 +33,14 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from rlt.envs import scene  # noqa: E402
-from rlt.envs.geometry import axis_angle_to_quat, quat_conj, quat_mul, quat_rotate, rotation_error  # noqa: E402
+from rlt.envs.geometry import (  # noqa: E402
+    axis_angle_to_quat,
+    quat_conj,
+    quat_mul,
+    quat_rotate,
+    rotation_error,
+    twist_about,
+)
 
 ACTION_DIM = 14
 ARM_ACTION_DIM = 7
@@ -69,6 +76,14 @@ class Graspable:
     body: str
     side: str
     radius: float = 0.008  # grasp site within this distance of the object's grasp site when the jaws close
+    # A flat-sided part (a connector's body) is squared by the closing jaws: their pads turn it
+    # until its sides lie flat on them and centre it between them. It keeps only its turn about
+    # the closing axis (it may pivot between the pads) and its offset across and along the
+    # fingers. Misaligned by more than `square_within` (rad), the jaws close on its corners and
+    # it slips out: no grasp. Without this the weld would hold the part at whatever angle the
+    # jaws met it, a pose no pair of flat pads can hold (docs/findings.md, 2026-12-22).
+    squares: bool = False
+    square_within: float = math.radians(40.0)
 
 
 class BimanualEnv(gym.Env):
@@ -365,7 +380,7 @@ class BimanualEnv(gym.Env):
             eq = self._grasp_eq[g.body]
             if crossed and not self.data.eq_active[eq]:
                 if self._grasp_distance(g) < g.radius:
-                    self.attach(g.body)
+                    self._take_hold(g)
             elif self._grip[i] < scene.GRIP_RELEASE and self.data.eq_active[eq]:
                 self.data.eq_active[eq] = 0
 
@@ -396,19 +411,35 @@ class BimanualEnv(gym.Env):
 
         The weld holds body2 (the object) at `rel_pos`, `rel_quat` in body1's (the hand's) frame.
         """
-        g = next(g for g in self.graspables if g.body == body)
         eq = self._grasp_eq[body]
-        hid = self._hand_ids[scene.HAND_SIDES.index(g.side)]
-        bid = self.model.body(body).id
         if rel_pos is None:
-            hq_inv = quat_conj(self.data.xquat[hid])
-            rel_pos = quat_rotate(hq_inv, self.data.xpos[bid] - self.data.xpos[hid])
-            rel_quat = quat_mul(hq_inv, self.data.xquat[bid])
+            rel_pos, rel_quat = self.relative_pose(body)
         self.model.eq_data[eq, 0:3] = 0.0
         self.model.eq_data[eq, 3:6] = rel_pos
         self.model.eq_data[eq, 6:10] = rel_quat
         self.model.eq_data[eq, 10] = 1.0
         self.data.eq_active[eq] = 1
+
+    def relative_pose(self, body: str) -> tuple[np.ndarray, np.ndarray]:
+        """`body`'s pose in its hand's frame now (position, quaternion)."""
+        g = next(g for g in self.graspables if g.body == body)
+        hid = self._hand_ids[scene.HAND_SIDES.index(g.side)]
+        bid = self.model.body(body).id
+        hq_inv = quat_conj(self.data.xquat[hid])
+        return quat_rotate(hq_inv, self.data.xpos[bid] - self.data.xpos[hid]), quat_mul(hq_inv, self.data.xquat[bid])
+
+    def _take_hold(self, g: Graspable) -> None:
+        """The jaws close on `g` within its capture radius: weld it where it is, or, for a part the
+        jaws square (`Graspable.squares`), where the pads put it; the weld pulls it there within
+        a few substeps, as the pads would."""
+        rel_pos, rel_quat = self.relative_pose(g.body)
+        if g.squares:
+            closing_axis = np.array([1.0, 0.0, 0.0])  # the fingers slide along the hand's x
+            rel_quat, misaligned = twist_about(rel_quat, closing_axis)
+            if misaligned > g.square_within:
+                return
+            rel_pos = np.array([0.0, rel_pos[1], rel_pos[2]])
+        self.attach(g.body, rel_pos, rel_quat)
 
     def hand_pose_for_object(self, body: str, obj_pos, obj_quat) -> tuple[np.ndarray, np.ndarray]:
         """Hand pose that puts the grasped `body` at (obj_pos, obj_quat), given its actual grip.

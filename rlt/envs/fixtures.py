@@ -1,6 +1,9 @@
-"""MJCF builders for precision fixtures shared by tasks (recessed holes with rounded entries)."""
+"""What the connector tasks share: MJCF builders for precision fixtures (recessed holes with
+rounded entries) and where a grasp leaves a connector in the hand."""
 
 from __future__ import annotations
+
+import numpy as np
 
 
 def recessed_hole_geoms(prefix: str, hx: float, hy: float, depth: float, wall: float, fillet: float,
@@ -37,3 +40,12 @@ def recessed_hole_geoms(prefix: str, hx: float, hy: float, depth: float, wall: f
         g.append(f'<geom name="{prefix}_floor" type="box" class="fixture" rgba="0.2 0.2 0.2 1" '
                  f'pos="0 0 {top - depth - 0.002}" size="{hx + wall} {hy + wall} 0.002"/>')
     return "\n".join(g)
+
+
+def in_hand_offset(rng: np.random.Generator) -> np.ndarray:
+    """Where a grasp leaves a connector in the hand (m, hand frame), for the critical-phase reset:
+    centred along the closing axis (x; the jaws square it), up to 3 mm across the fingers and 4 mm
+    lower to 2 mm higher between them. That spans the operator's grasps (|y| < 1.4 mm, z -3.4 to
+    0 mm) and most of a VLA's, whose are wider (|y| up to 6 mm, z -7 to +4 mm; docs/findings.md,
+    2026-12-22): the critical phase must read where the part sits in the hand, as after a real grasp."""
+    return np.array([0.0, rng.uniform(-0.003, 0.003), rng.uniform(-0.004, 0.002)])

@@ -68,3 +68,16 @@ def yaw_of(q) -> float:
     """Yaw of a (nearly upright) body: heading of its x axis in the table plane (rad)."""
     x = quat_rotate(q, [1.0, 0.0, 0.0])
     return float(np.arctan2(x[1], x[0]))
+
+
+def twist_about(q, axis) -> tuple[np.ndarray, float]:
+    """Swing-twist split of the rotation `q` about a unit `axis`: the twist (the part of `q` that
+    turns about `axis`) and the swing's angle (rad, what is left: how far `axis` itself is moved)."""
+    q = np.asarray(q, dtype=float)
+    axis = np.asarray(axis, dtype=float)
+    proj = np.dot(q[1:], axis) * axis
+    twist = np.array([q[0], *proj])
+    n = np.linalg.norm(twist)
+    twist = np.array([1.0, 0.0, 0.0, 0.0]) if n < 1e-12 else twist / n
+    swing = quat_mul(q, quat_conj(twist))
+    return twist, float(2.0 * np.arccos(np.clip(abs(swing[0]), 0.0, 1.0)))

@@ -71,6 +71,7 @@ class ArmCommand:
     grip: float = -1.0  # > 0 closed
     speed: float | None = None  # fraction of the max delta; None: free or contact speed
     contact: bool = False  # True: this motion makes contact (slow, may probe)
+    away: np.ndarray | None = None  # where a probe backs off to; None: from the commanded pose to the hand
 
 
 @dataclass
@@ -234,7 +235,10 @@ class Teleoperator:
         """Back off opposite to the approach direction, with a small lateral readjustment."""
         if side not in self.retreat_dir:
             pos, _ = env.hand_pose(side)
-            away = pos - np.asarray(cmd.pos) if cmd.pos is not None else np.array([0, 0, 1.0])
+            if cmd.away is not None:
+                away = np.asarray(cmd.away, dtype=float)
+            else:
+                away = pos - np.asarray(cmd.pos) if cmd.pos is not None else np.array([0, 0, 1.0])
             away = away / (np.linalg.norm(away) + 1e-9)
             if np.linalg.norm(away) < 0.5:
                 away = np.array([0, 0, 1.0])

@@ -23,7 +23,7 @@ import numpy as np
 
 from rlt.envs import scene
 from rlt.envs.base import BimanualEnv, Graspable
-from rlt.envs.fixtures import recessed_hole_geoms
+from rlt.envs.fixtures import in_hand_offset, recessed_hole_geoms
 from rlt.envs.geometry import euler_to_quat, quat_conj, quat_mul, quat_rotate, yaw_of
 from rlt.envs.teleop import CONTACT_RADIUS, ArmCommand, Teleoperator
 
@@ -79,7 +79,7 @@ def _wrap_half_turn(a: float) -> float:
 class ChargerEnv(BimanualEnv):
     task_name = "charger"
     instruction = "plug the charger into the power strip"
-    graspables = (Graspable("plug", "right"),)
+    graspables = (Graspable("plug", "right", squares=True),)
     force_bodies = ("plug",)
 
     def task_xml(self) -> scene.TaskXml:
@@ -168,13 +168,12 @@ class ChargerEnv(BimanualEnv):
             # Where the critical phase starts: plug held 3-5 cm above the face, up to 1.5 cm off.
             # The yaw error reaches past what the hand's compliance corrects on contact (~0.2 rad).
             q = euler_to_quat(*rng.uniform(-0.04, 0.04, 2), self.socket_yaw + rng.uniform(-0.25, 0.25))
-            in_hand = PLUG_IN_HAND + np.array([rng.uniform(-0.002, 0.002), rng.uniform(-0.0015, 0.0015), 0])
-            in_hand_q = euler_to_quat(0, 0, rng.uniform(-0.05, 0.05))
+            in_hand = PLUG_IN_HAND + in_hand_offset(rng)  # square in the hand, as the jaws leave it
             mouth = np.array([*self.socket_xy, FACE_Z])
             tip_target = mouth + np.array([*rng.uniform(-0.015, 0.015, 2), rng.uniform(0.03, 0.05)])
-            hand_pos = tip_target - quat_rotate(q, in_hand + quat_rotate(in_hand_q, [0, 0, TIP_Z]))
+            hand_pos = tip_target - quat_rotate(q, in_hand + np.array([0, 0, TIP_Z]))
             self.set_hand_pose("right", hand_pos, q)
-            self.place_in_hand("plug", in_hand, in_hand_q)
+            self.place_in_hand("plug", in_hand)
             self.was_grasped = True
         else:
             stand_xy = STAND_CENTER + rng.uniform(-0.02, 0.02, 2)

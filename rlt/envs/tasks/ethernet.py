@@ -24,7 +24,7 @@ import numpy as np
 
 from rlt.envs import scene
 from rlt.envs.base import BimanualEnv, Graspable
-from rlt.envs.fixtures import recessed_hole_geoms
+from rlt.envs.fixtures import in_hand_offset, recessed_hole_geoms
 from rlt.envs.geometry import euler_to_quat, quat_rotate, yaw_of
 from rlt.envs.teleop import CONTACT_RADIUS, ArmCommand, Teleoperator
 
@@ -60,7 +60,7 @@ STAND_TOP = 0.03  # full-task: the plug stands on a small block, so it can be gr
 class EthernetEnv(BimanualEnv):
     task_name = "ethernet"
     instruction = "insert the ethernet cable into the port"
-    graspables = (Graspable("plug", "right"),)
+    graspables = (Graspable("plug", "right", squares=True),)
     force_bodies = ("plug",)
 
     def task_xml(self) -> scene.TaskXml:
@@ -129,8 +129,7 @@ class EthernetEnv(BimanualEnv):
             tip_target = np.array([*self.port_xy + rng.uniform(-0.015, 0.015, 2), PORT_TOP + rng.uniform(0.03, 0.05)])
             hand_pos = tip_target - quat_rotate(q, PLUG_IN_HAND + np.array([0, 0, -PLUG_HZ]))
             self.set_hand_pose("right", hand_pos, q)
-            in_hand = PLUG_IN_HAND + np.array([rng.uniform(-0.002, 0.002), rng.uniform(-0.001, 0.001), 0])
-            self.place_in_hand("plug", in_hand)
+            self.place_in_hand("plug", PLUG_IN_HAND + in_hand_offset(rng))
             self.was_grasped = True
         else:
             stand_xy = np.array([-0.02, -0.08]) + rng.uniform(-0.02, 0.02, 2)
@@ -198,6 +197,9 @@ class EthernetEnv(BimanualEnv):
                 "latch": float(self.data.qpos[self.model.jnt_qposadr[self.model.joint("latch").id]])}
 
 
+UP = np.array([0.0, 0.0, 1.0])
+
+
 class EthernetTeleop(Teleoperator):
     """Grasp, carry above the port, align position and yaw, press in gently, then push through
     the latch. Like a person it feels the plug stop: stopped on the rim it backs off and
@@ -251,8 +253,10 @@ class EthernetTeleop(Teleoperator):
             if p[2] < 0.001 and self.stall > 5:
                 self.backoff, self.stall = 10, 0
             fine = p[2] < 0.01 and lateral < 0.004  # the last millimetres: slow and careful
+            # A probe backs off up, off the port: the hover point can lie above the tip, and
+            # backing off from it would push the plug down onto the rim (8 of 32 probes did).
             return {"left": left, "right": ArmCommand(pos=pos, quat=q, grip=1.0, contact=p[2] < 0.03,
-                                                      speed=self.FINE_SPEED if fine else None)}
+                                                      speed=self.FINE_SPEED if fine else None, away=UP)}
         # In the mouth (or aligned at it): aim just below the plug, so that a jam presses gently.
         depth = -p[2]
         if self.stall > 15 and self.pushing == 0 and depth > 0.002:
