@@ -15,8 +15,11 @@ from rlt.vision.state import ResNetState
 from test_online import tiny, tiny_run_config  # noqa: F401  (module-scoped fixture)
 
 torch.set_num_threads(1)
+# 0.6 s is 3 chunks: with a patience of one chunk and a 5 cm bar for progress the operator takes
+# over at the second chunk in every variant that keeps interventions, whatever the tiny actor does
+# (the test used to rest on where the reset put the plug and how the actor drifted from there).
 TINY_ABL = {"episodes_critical": 2, "eval_every": 2, "eval_episodes": 1, "initial_updates": 20,
-            "env": {"critical_time_limit": 0.6}}
+            "env": {"critical_time_limit": 0.6}, "interventions": {"patience_chunks": 1, "min_progress": 0.05}}
 
 
 @pytest.fixture(scope="module")

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from rlt.envs import scene
+
 
 def recessed_hole_geoms(prefix: str, hx: float, hy: float, depth: float, wall: float, fillet: float,
                         top: float, rgba: str = "0.85 0.85 0.8 1", floor: bool = True) -> str:
@@ -42,10 +44,12 @@ def recessed_hole_geoms(prefix: str, hx: float, hy: float, depth: float, wall: f
     return "\n".join(g)
 
 
-def in_hand_offset(rng: np.random.Generator) -> np.ndarray:
+def in_hand_offset(rng: np.random.Generator, part_hy: float) -> np.ndarray:
     """Where a grasp leaves a connector in the hand (m, hand frame), for the critical-phase reset:
-    centred along the closing axis (x; the jaws square it), up to 3 mm across the fingers and 4 mm
-    lower to 2 mm higher between them. That spans the operator's grasps (|y| < 1.4 mm, z -3.4 to
-    0 mm) and most of a VLA's, whose are wider (|y| up to 6 mm, z -7 to +4 mm; docs/findings.md,
-    2026-12-22): the critical phase must read where the part sits in the hand, as after a real grasp."""
-    return np.array([0.0, rng.uniform(-0.003, 0.003), rng.uniform(-0.004, 0.002)])
+    centred along the closing axis (x; the jaws square it), 4 mm lower to 2 mm higher between the
+    fingers, and across them anywhere the pads still bear on its whole side or it on their whole
+    face (up to |FINGER_PAD_HY - part_hy|; `part_hy`, the part's half-width across the fingers).
+    The operator's grasps stay within 1.4 mm across, a VLA's reach 8 mm (the capture radius;
+    docs/findings.md, 2026-12-22): the critical phase must read where the part sits in the hand."""
+    across = abs(scene.FINGER_PAD_HY - part_hy)
+    return np.array([0.0, rng.uniform(-across, across), rng.uniform(-0.004, 0.002)])

@@ -33,6 +33,7 @@ HOME_POS = {"left": (-0.18, 0.0, 0.25), "right": (0.18, 0.0, 0.25)}
 
 # Finger travel (m, per finger) from closed (0) to open.
 FINGER_OPEN = 0.025
+FINGER_PAD_HY = 0.01  # half-width of a finger pad across the fingers (m)
 # Jaw travel: full stroke in GRIP_TRAVEL_S. A closing hand takes hold at GRIP_HOLD closure and
 # lets go below GRIP_RELEASE, so a drop takes ~0.2 s of opening, as with a real gripper.
 GRIP_TRAVEL_S = 0.3
@@ -99,11 +100,11 @@ def _hand_xml(side: str) -> str:
       <camera name="{side}_wrist" pos="{cam['pos']}" xyaxes="{cam['xyaxes']}" fovy="{cam['fovy']}"/>
       <body name="{side}_finger_a" pos="0.004 0 -0.03" gravcomp="1">
         <joint name="{side}_finger_a" type="slide" axis="1 0 0" range="0 {FINGER_OPEN}" damping="5" armature="0.01"/>
-        <geom type="box" size="0.004 0.01 0.022" class="hand" rgba="0.25 0.25 0.3 1"/>
+        <geom type="box" size="0.004 {FINGER_PAD_HY} 0.022" class="hand" rgba="0.25 0.25 0.3 1"/>
       </body>
       <body name="{side}_finger_b" pos="-0.004 0 -0.03" gravcomp="1">
         <joint name="{side}_finger_b" type="slide" axis="-1 0 0" range="0 {FINGER_OPEN}" damping="5" armature="0.01"/>
-        <geom type="box" size="0.004 0.01 0.022" class="hand" rgba="0.25 0.25 0.3 1"/>
+        <geom type="box" size="0.004 {FINGER_PAD_HY} 0.022" class="hand" rgba="0.25 0.25 0.3 1"/>
       </body>
     </body>
     <body name="{side}_target" mocap="true" pos="{x} {y} {z}">

@@ -168,7 +168,7 @@ class ChargerEnv(BimanualEnv):
             # Where the critical phase starts: plug held 3-5 cm above the face, up to 1.5 cm off.
             # The yaw error reaches past what the hand's compliance corrects on contact (~0.2 rad).
             q = euler_to_quat(*rng.uniform(-0.04, 0.04, 2), self.socket_yaw + rng.uniform(-0.25, 0.25))
-            in_hand = PLUG_IN_HAND + in_hand_offset(rng)  # square in the hand, as the jaws leave it
+            in_hand = PLUG_IN_HAND + in_hand_offset(rng, PLUG_BY)  # square in the hand, as the jaws leave it
             mouth = np.array([*self.socket_xy, FACE_Z])
             tip_target = mouth + np.array([*rng.uniform(-0.015, 0.015, 2), rng.uniform(0.03, 0.05)])
             hand_pos = tip_target - quat_rotate(q, in_hand + np.array([0, 0, TIP_Z]))

@@ -129,7 +129,7 @@ class EthernetEnv(BimanualEnv):
             tip_target = np.array([*self.port_xy + rng.uniform(-0.015, 0.015, 2), PORT_TOP + rng.uniform(0.03, 0.05)])
             hand_pos = tip_target - quat_rotate(q, PLUG_IN_HAND + np.array([0, 0, -PLUG_HZ]))
             self.set_hand_pose("right", hand_pos, q)
-            self.place_in_hand("plug", PLUG_IN_HAND + in_hand_offset(rng))
+            self.place_in_hand("plug", PLUG_IN_HAND + in_hand_offset(rng, PLUG_HY))
             self.was_grasped = True
         else:
             stand_xy = np.array([-0.02, -0.08]) + rng.uniform(-0.02, 0.02, 2)
