@@ -484,7 +484,7 @@ def test_jaws_square_a_flat_sided_part(task):
         env = make_env(task, "full", render=False)
         env.reset(seed=3)
         hand_q = quat_mul(env.body_quat("plug"), axis_angle_to_quat([0, 0, np.radians(turn)]))
-        site = env._grasp_site[1]
+        site = env._grasp_site[env._side_of("plug")]
         target = env.site_pos("plug_grasp") + quat_rotate(hand_q, [0.003, 0, 0])
         env.set_hand_pose("right", target - quat_rotate(hand_q, env.model.site_pos[site]), hand_q)
         mujoco.mj_forward(env.model, env.data)

@@ -45,6 +45,7 @@ from rlt.envs.geometry import (  # noqa: E402
 ACTION_DIM = 14
 ARM_ACTION_DIM = 7
 PROPRIO_DIM = 28
+CLOSING_AXIS = np.array([1.0, 0.0, 0.0])  # the fingers slide along the hand's x (scene._hand_xml)
 CAMERAS = ("base", "left_wrist", "right_wrist")
 SETTINGS = ("critical", "full")
 PHASES = ("approach", "grasp", "transport", "critical")  # BimanualEnv.phase, in task order
@@ -420,10 +421,13 @@ class BimanualEnv(gym.Env):
         self.model.eq_data[eq, 10] = 1.0
         self.data.eq_active[eq] = 1
 
+    def _side_of(self, body: str) -> int:
+        """Index (in scene.HAND_SIDES) of the hand that grasps `body`."""
+        return scene.HAND_SIDES.index(next(g.side for g in self.graspables if g.body == body))
+
     def relative_pose(self, body: str) -> tuple[np.ndarray, np.ndarray]:
         """`body`'s pose in its hand's frame now (position, quaternion)."""
-        g = next(g for g in self.graspables if g.body == body)
-        hid = self._hand_ids[scene.HAND_SIDES.index(g.side)]
+        hid = self._hand_ids[self._side_of(body)]
         bid = self.model.body(body).id
         hq_inv = quat_conj(self.data.xquat[hid])
         return quat_rotate(hq_inv, self.data.xpos[bid] - self.data.xpos[hid]), quat_mul(hq_inv, self.data.xquat[bid])
@@ -434,8 +438,7 @@ class BimanualEnv(gym.Env):
         a few substeps, as the pads would."""
         rel_pos, rel_quat = self.relative_pose(g.body)
         if g.squares:
-            closing_axis = np.array([1.0, 0.0, 0.0])  # the fingers slide along the hand's x
-            rel_quat, misaligned = twist_about(rel_quat, closing_axis)
+            rel_quat, misaligned = twist_about(rel_quat, CLOSING_AXIS)
             if misaligned > g.square_within:
                 return
             rel_pos = np.array([0.0, rel_pos[1], rel_pos[2]])
@@ -499,15 +502,15 @@ class BimanualEnv(gym.Env):
 
     def place_in_hand(self, body: str, rel_pos, rel_quat=(1.0, 0.0, 0.0, 0.0)) -> None:
         """Put `body` at a pose relative to its hand and weld it there (critical-phase resets)."""
-        g = next(g for g in self.graspables if g.body == body)
-        hid = self._hand_ids[scene.HAND_SIDES.index(g.side)]
+        side = self._side_of(body)
+        hid = self._hand_ids[side]
         mujoco.mj_kinematics(self.model, self.data)
         hpos, hquat = self.data.xpos[hid].copy(), self.data.xquat[hid].copy()
         rel_quat = np.asarray(rel_quat, dtype=float) / np.linalg.norm(rel_quat)
         self.set_free_body_pose(body, hpos + quat_rotate(hquat, rel_pos), quat_mul(hquat, rel_quat))
         self.attach(body, np.asarray(rel_pos, dtype=float), rel_quat)
-        self.data.qpos[self._finger_qpos[scene.HAND_SIDES.index(g.side)]] = self.grasp_width(body)
-        self._grip[scene.HAND_SIDES.index(g.side)] = 1.0
+        self.data.qpos[self._finger_qpos[side]] = self.grasp_width(body)
+        self._grip[side] = 1.0
 
     def pull_out_holds(self, body: str, tip_site: str, force: float, seconds: float, max_rise: float) -> bool:
         """The retention check of a latched part: in a scratch copy of the state, release every
