@@ -2,6 +2,7 @@
 
     python benchmarks/vla_arrival.py --vla DIR/vla.pt --task ethernet [--episodes 20] [--execute 10]
     python benchmarks/vla_arrival.py --operator --task ethernet [--episodes 20]
+    python benchmarks/vla_arrival.py --vla DIR/vla.pt --task ethernet --setting full --approach-execute 2 --execute 2
 
 Runs critical-phase episodes on eval_base's first `--episodes` fixed seeds (the VLA as eval_base
 runs it: re-planning every `--execute` steps at temperature 1; or the teleoperator, for reference)
@@ -11,6 +12,14 @@ connector tasks, ethernet and charger; and how far the plug leans from upright),
 force on the part, how the episode ended and where (the same offsets and depth at its last step: a
 timeout that hovers from one that presses).
 The success count alone does not say whether a lever sharpened the final alignment: this does.
+
+With `--setting full` the episodes start from the full task's reset (the VLA re-planning every
+`--approach-execute` steps until the critical-phase detector fires, as eval_base's PhaseCadence) and
+each row also holds the state at the hand-over: where the tip is (lateral offset from the opening's
+axis, height above the mouth), the plug's yaw error, how fast the tip moves, and where the grasp left
+the plug in the hand (its offset from the task's nominal in-hand position, across the fingers and in
+depth). The critical phase after a hand-over starts wherever the approach left it, which need not
+be where the critical resets start: this says how far apart the two are.
 
 With `--reading` (a VLA only) it also asks whether the VLA arrives off because it misreads: at the
 arrival step its goal head reads the scene (the VLA's own observation, its own proprio, as it acts)
@@ -26,6 +35,7 @@ it says the cameras are read too coarsely.
 from __future__ import annotations
 
 import collections
+import importlib
 import json
 
 import click
@@ -34,7 +44,7 @@ import torch
 
 from rlt.envs.geometry import quat_rotate
 from rlt.envs.registry import make_env, make_teleop
-from rlt.eval.vla_eval import RenderOnReplan
+from rlt.eval.vla_eval import base_actor
 from rlt.rl.online import evaluation_seeds, with_images
 
 KEYS = ("tip_x", "tip_y", "tip_depth", "yaw_error")
@@ -71,17 +81,37 @@ def tilt_deg(env) -> float:
     return float(np.degrees(np.arccos(np.clip(z[2], -1.0, 1.0))))
 
 
-def run(env, policy, seed: int, height: float, vla=None) -> dict:
+def in_hand_offset_mm(env) -> list[float]:
+    """The plug's position in the hand minus the task's nominal one (mm; hand frame x, y, z: along
+    the closing axis, across the fingers, along the hand's axis)."""
+    nominal = importlib.import_module(type(env).__module__).PLUG_IN_HAND
+    return [round(1e3 * float(v), 2) for v in env.relative_pose("plug")[0] - nominal]
+
+
+def handover_state(env, tip_before: np.ndarray) -> dict:
+    """The state as the critical-phase detector fires (see the module doc)."""
+    s = env.task_state()
+    speed = 1e3 * float(np.linalg.norm(env.site_pos("plug_tip") - tip_before)) / env.dt
+    return {"step": env.step_count, "lateral_mm": 1e3 * float(np.hypot(s["tip_x"], s["tip_y"])),
+            "height_mm": -1e3 * float(s["tip_depth"]), "yaw_deg": float(np.degrees(s["yaw_error"])),
+            "speed_mm_s": speed, "in_hand_mm": in_hand_offset_mm(env)}
+
+
+def run(env, policy, seed: int, height: float, setting: str = "critical", vla=None) -> dict:
     """One episode; with `vla`, its goal head's reading at the arrival step (`reading`)."""
-    obs, info = env.reset(seed=seed, options={"setting": "critical"})
+    obs, info = env.reset(seed=seed, options={"setting": setting})
     policy.reset(seed=seed)
-    arrival, force, done = None, 0.0, False
+    arrival, handover, force, done = None, None, 0.0, False
     while not done:
+        tip_before = env.site_pos("plug_tip").copy()
         obs, _, terminated, truncated, info = env.step(policy.act(obs))
         done = terminated or truncated
         force = max(force, float(env.part_force_peak))
+        if handover is None and setting == "full" and env.critical_latched:
+            handover = handover_state(env, tip_before)
         s = env.task_state()
-        if arrival is None and s["tip_depth"] > -height:
+        # In the full task the plug starts on its stand, below the mouth plane: it arrives once handed over.
+        if arrival is None and s["tip_depth"] > -height and (setting == "critical" or handover is not None):
             arrival = {"step": env.step_count, "lateral_mm": 1e3 * float(np.hypot(s["tip_x"], s["tip_y"])),
                        "yaw_deg": float(np.degrees(s["yaw_error"])), "tilt_deg": tilt_deg(env)}
             if vla is not None and not done:
@@ -91,7 +121,7 @@ def run(env, policy, seed: int, height: float, vla=None) -> dict:
     end = {"lateral_mm": 1e3 * float(np.hypot(s["tip_x"], s["tip_y"])), "depth_mm": 1e3 * float(s["tip_depth"]),
            "yaw_deg": float(np.degrees(s["yaw_error"]))}
     return {"seed": seed, "outcome": outcome, "steps": env.step_count, "peak_force_n": round(force, 1),
-            "arrival": arrival, "end": end}
+            "handover": handover, "arrival": arrival, "end": end}
 
 
 @click.command()
@@ -100,39 +130,51 @@ def run(env, policy, seed: int, height: float, vla=None) -> dict:
 @click.option("--operator", is_flag=True, help="Run the teleoperator instead of a VLA.")
 @click.option("--episodes", default=20, show_default=True, type=click.IntRange(min=1))
 @click.option("--execute", default=10, show_default=True, type=click.IntRange(1, 50), help="Steps per chunk before re-planning.")
+@click.option("--setting", default="critical", show_default=True, type=click.Choice(["critical", "full"]),
+              help="Where the episodes start; full also records the state at the hand-over.")
+@click.option("--approach-execute", default=None, type=click.IntRange(1, 50),
+              help="With --setting full: re-plan every this many steps before the hand-over (default: --execute).")
+@click.option("--seed-set", default="report", show_default=True, type=click.Choice(["report", "tuning"]),
+              help="eval_base's seeds (report) or the range no reported number uses (tuning).")
 @click.option("--height", default=3.0, show_default=True, type=click.FloatRange(min=0.0), help="mm above the mouth plane.")
 @click.option("--reading", is_flag=True, help="Also read the VLA's goal head at arrival (see the module doc).")
 @click.option("--json-out", type=click.Path(dir_okay=False), help="Write the per-episode rows here.")
-def main(task, vla_path, operator, episodes, execute, height, reading, json_out):
+def main(task, vla_path, operator, episodes, execute, setting, approach_execute, seed_set, height, reading, json_out):
     if operator == bool(vla_path):
         raise click.UsageError("give exactly one of --vla and --operator")
     if reading and not vla_path:
         raise click.UsageError("--reading reads a VLA's goal head: give --vla")
     torch.set_num_threads(1)
     if operator:
-        env = make_env(task, "critical", render=False)
+        env = make_env(task, setting, render=False)
         policy = make_teleop(env)  # a Policy already: reset(seed) re-seeds it per episode
     else:
         from rlt.vla.checkpoint import load_vla
         from rlt.vla.policy import VLAPolicy
 
         vla = load_vla(vla_path, device="cpu")
-        env = make_env(task, "critical", image_size=vla.config.image_size, render=False)
-        policy = RenderOnReplan(VLAPolicy(vla, execute_steps=execute, instruction=env.instruction), env)
-    env.reset(seed=0, options={"setting": "critical"})
+        env = make_env(task, setting, image_size=vla.config.image_size, render=False)
+        policy = base_actor(VLAPolicy(vla, execute_steps=execute, instruction=env.instruction), env,
+                            approach_execute if setting == "full" else None)
+    env.reset(seed=0, options={"setting": setting})
     missing = [k for k in KEYS if k not in env.task_state()]
     if missing:
         raise click.UsageError(f"{task}'s task_state() has no {missing}")
     rows = []
     with torch.no_grad():
-        for seed in evaluation_seeds("critical", episodes):
-            rows.append(run(env, policy, seed, height / 1e3, vla if reading else None))
-            a = rows[-1]["arrival"]
+        for seed in evaluation_seeds(setting, episodes, seed_set):
+            rows.append(run(env, policy, seed, height / 1e3, setting, vla if reading else None))
+            h, a = rows[-1]["handover"], rows[-1]["arrival"]
             where = ("never arrived" if a is None else
                      f"step {a['step']:3d}  {a['lateral_mm']:4.1f} mm  {a['yaw_deg']:+5.1f} deg  tilt {a['tilt_deg']:3.1f} deg")
             if a is not None and "reading" in a:
                 r = a["reading"]
                 where += f"  (reads {r['x_mm']:+4.1f} / {r['y_mm']:+4.1f} mm {r['rz_deg']:+4.1f} deg off)"
+            if setting == "full":
+                where = ("never handed over" if h is None else
+                         f"hand-over step {h['step']:3d} {h['lateral_mm']:4.1f} mm off {h['height_mm']:4.1f} up "
+                         f"{h['yaw_deg']:+5.1f} deg {h['speed_mm_s']:3.0f} mm/s, in hand y {h['in_hand_mm'][1]:+4.1f} "
+                         f"z {h['in_hand_mm'][2]:+4.1f} mm") + "; " + where
             e = rows[-1]["end"]
             print(f"seed {seed}: {rows[-1]['outcome']:>12}  {where}  peak {rows[-1]['peak_force_n']:5.1f} N"
                   f"  end {e['lateral_mm']:4.1f} mm {e['depth_mm']:+5.1f} mm deep {e['yaw_deg']:+5.1f} deg", flush=True)
@@ -142,10 +184,24 @@ def main(task, vla_path, operator, episodes, execute, height, reading, json_out)
     yaw = np.abs([a["yaw_deg"] for a in arrived])
     tilt = np.array([a["tilt_deg"] for a in arrived])
     ends = collections.Counter(r["outcome"] for r in rows)
-    print(f"{'operator' if operator else vla_path} on {task}, {episodes} episodes, CPU {torch.backends.cpu.get_cpu_capability()}")
+    print(f"{'operator' if operator else vla_path} on {task} ({setting}), {episodes} {seed_set} episodes, "
+          f"CPU {torch.backends.cpu.get_cpu_capability()}")
     print(f"  ends: {dict(ends.most_common())}")
+    q = lambda x: " / ".join(f"{v:.1f}" for v in np.percentile(x, [25, 50, 75]))
+    handed = [r for r in rows if r["handover"] is not None]
+    if setting == "full":
+        print(f"  handed over {len(handed)}/{episodes}; successes among them {sum(r['outcome'] == 'success' for r in handed)}")
+    if handed:
+        hs = [r["handover"] for r in handed]
+        print(f"  at the hand-over (25/50/75 %): lateral mm {q([h['lateral_mm'] for h in hs])}, height mm "
+              f"{q([h['height_mm'] for h in hs])}, |yaw| deg {q(np.abs([h['yaw_deg'] for h in hs]))} (max "
+              f"{np.abs([h['yaw_deg'] for h in hs]).max():.1f}), speed mm/s {q([h['speed_mm_s'] for h in hs])}, "
+              f"in hand across mm {q([h['in_hand_mm'][1] for h in hs])}")
+        for outcome, group in sorted(collections.defaultdict(list, {o: [r for r in handed if r["outcome"] == o]
+                                                                  for o in {r["outcome"] for r in handed}}).items()):
+            print(f"    {outcome:>14} ({len(group)}): |yaw| at hand-over {q(np.abs([r['handover']['yaw_deg'] for r in group]))}, "
+                  f"at the end {q(np.abs([r['end']['yaw_deg'] for r in group]))}; end lateral mm {q([r['end']['lateral_mm'] for r in group])}")
     if arrived:
-        q = lambda x: " / ".join(f"{v:.1f}" for v in np.percentile(x, [25, 50, 75]))
         print(f"  arrived {len(arrived)}/{episodes}: lateral mm (25/50/75 %) {q(lat)}, |yaw| deg {q(yaw)}, tilt deg {q(tilt)}")
         read = [a["reading"] for a in arrived if "reading" in a]
         if read:

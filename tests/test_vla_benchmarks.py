@@ -119,3 +119,19 @@ def test_arrival_reads_the_goal_head_against_the_operator(tmp_path, monkeypatch)
                                lag[:2], atol=1e-3)
     bad = CliRunner().invoke(arrival.main, ["--operator", "--reading"])
     assert bad.exit_code != 0 and "--reading" in bad.output
+
+
+def test_arrival_records_the_state_at_the_full_tasks_hand_over(tmp_path):
+    """vla_arrival --setting full: each row holds the state as the critical-phase detector fires,
+    inside the detector's region (25 mm off the port's axis, 55 mm above the mouth); the operator
+    hands over with the plug square to the port and seats it."""
+    arrival = load_benchmark("vla_arrival")
+    rows = tmp_path / "rows.json"
+    result = CliRunner().invoke(arrival.main, ["--operator", "--setting", "full", "--episodes", "1", "--seed-set", "tuning",
+                                               "--json-out", str(rows)])
+    assert result.exit_code == 0, result.output
+    row = json.loads(rows.read_text())[0]
+    h = row["handover"]
+    assert row["outcome"] == "success" and row["arrival"]["step"] > h["step"] > 0, row
+    assert h["lateral_mm"] < 25 and h["height_mm"] < 55 and abs(h["yaw_deg"]) < 1 and h["speed_mm_s"] > 0, h
+    assert len(h["in_hand_mm"]) == 3 and "handed over 1/1" in result.output
