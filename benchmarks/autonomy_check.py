@@ -30,16 +30,7 @@ from rlt.data.collect import episode_seeds
 from rlt.envs.registry import TASKS, make_env
 from rlt.vla.checkpoint import load_vla
 from rlt.vla.demos import split_heldout
-
-
-def pair(value: str, name: str) -> tuple[int, int]:
-    try:
-        a, b = (int(v) for v in value.split(","))
-    except ValueError:
-        raise click.BadParameter(f"{value!r} is not two comma-separated integers", param_hint=name) from None
-    if a < 0 or b < 0:
-        raise click.BadParameter(f"counts must be >= 0, got {value}", param_hint=name)
-    return a, b
+from vla_single_task import pair  # benchmarks/ is on the path when run as a script
 
 
 def record(task: str, image_size: int, counts: dict[str, tuple[int, int]], near_miss: tuple[int, int], seed: int,

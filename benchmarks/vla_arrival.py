@@ -16,7 +16,7 @@ The success count alone does not say whether a lever sharpened the final alignme
 With `--setting full` the episodes start from the full task's reset (the VLA re-planning every
 `--approach-execute` steps until the critical-phase detector fires, as eval_base's PhaseCadence) and
 each row also holds the state at the hand-over: where the tip is (lateral offset from the opening's
-axis, height above the mouth), the plug's yaw error, how fast the tip moves, and where the grasp left
+axis, height above the mouth), the plug's yaw error and lean from upright, how fast the tip moves, and where the grasp left
 the plug in the hand (its offset from the task's nominal in-hand position, across the fingers and in
 depth). The critical phase after a hand-over starts wherever the approach left it, which need not
 be where the critical resets start: this says how far apart the two are.
@@ -94,7 +94,7 @@ def handover_state(env, tip_before: np.ndarray) -> dict:
     speed = 1e3 * float(np.linalg.norm(env.site_pos("plug_tip") - tip_before)) / env.dt
     return {"step": env.step_count, "lateral_mm": 1e3 * float(np.hypot(s["tip_x"], s["tip_y"])),
             "height_mm": -1e3 * float(s["tip_depth"]), "yaw_deg": float(np.degrees(s["yaw_error"])),
-            "speed_mm_s": speed, "in_hand_mm": in_hand_offset_mm(env)}
+            "speed_mm_s": speed, "tilt_deg": tilt_deg(env), "in_hand_mm": in_hand_offset_mm(env)}
 
 
 def run(env, policy, seed: int, height: float, setting: str = "critical", vla=None) -> dict:
@@ -173,7 +173,7 @@ def main(task, vla_path, operator, episodes, execute, setting, approach_execute,
             if setting == "full":
                 where = ("never handed over" if h is None else
                          f"hand-over step {h['step']:3d} {h['lateral_mm']:4.1f} mm off {h['height_mm']:4.1f} up "
-                         f"{h['yaw_deg']:+5.1f} deg {h['speed_mm_s']:3.0f} mm/s, in hand y {h['in_hand_mm'][1]:+4.1f} "
+                         f"{h['yaw_deg']:+5.1f} deg tilt {h['tilt_deg']:3.1f} deg {h['speed_mm_s']:3.0f} mm/s, in hand y {h['in_hand_mm'][1]:+4.1f} "
                          f"z {h['in_hand_mm'][2]:+4.1f} mm") + "; " + where
             e = rows[-1]["end"]
             print(f"seed {seed}: {rows[-1]['outcome']:>12}  {where}  peak {rows[-1]['peak_force_n']:5.1f} N"
@@ -195,7 +195,7 @@ def main(task, vla_path, operator, episodes, execute, setting, approach_execute,
         hs = [r["handover"] for r in handed]
         print(f"  at the hand-over (25/50/75 %): lateral mm {q([h['lateral_mm'] for h in hs])}, height mm "
               f"{q([h['height_mm'] for h in hs])}, |yaw| deg {q(np.abs([h['yaw_deg'] for h in hs]))} (max "
-              f"{np.abs([h['yaw_deg'] for h in hs]).max():.1f}), speed mm/s {q([h['speed_mm_s'] for h in hs])}, "
+              f"{np.abs([h['yaw_deg'] for h in hs]).max():.1f}), tilt deg {q([h['tilt_deg'] for h in hs])}, speed mm/s {q([h['speed_mm_s'] for h in hs])}, "
               f"in hand across mm {q([h['in_hand_mm'][1] for h in hs])}")
         for outcome, group in sorted(collections.defaultdict(list, {o: [r for r in handed if r["outcome"] == o]
                                                                   for o in {r["outcome"] for r in handed}}).items()):

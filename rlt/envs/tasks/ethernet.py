@@ -122,8 +122,10 @@ class EthernetEnv(BimanualEnv):
         self._success_cache = (-1, False)
         if setting == "critical":
             # Where the critical phase starts: plug held 3-5 cm above the port, up to 1.5 cm and
-            # 0.25 rad off; a careful operator then takes a few hundred steps to seat it.
-            yaw = self.port_yaw + rng.uniform(-0.25, 0.25)
+            # 0.4 rad off; a careful operator then takes a few hundred steps to seat it. The yaw
+            # reaches as far as a VLA's full-task hand-overs do (up to 23 deg; the reset's earlier
+            # 0.25 rad left 4 of 18 outside every critical demo, docs/findings.md 2026-12-24).
+            yaw = self.port_yaw + rng.uniform(-0.4, 0.4)
             tilt = rng.uniform(-0.05, 0.05, 2)
             q = euler_to_quat(tilt[0], tilt[1], yaw)
             tip_target = np.array([*self.port_xy + rng.uniform(-0.015, 0.015, 2), PORT_TOP + rng.uniform(0.03, 0.05)])
