@@ -197,8 +197,8 @@ def main(task, vla_path, operator, episodes, execute, setting, approach_execute,
               f"{q([h['height_mm'] for h in hs])}, |yaw| deg {q(np.abs([h['yaw_deg'] for h in hs]))} (max "
               f"{np.abs([h['yaw_deg'] for h in hs]).max():.1f}), tilt deg {q([h['tilt_deg'] for h in hs])}, speed mm/s {q([h['speed_mm_s'] for h in hs])}, "
               f"in hand across mm {q([h['in_hand_mm'][1] for h in hs])}")
-        for outcome, group in sorted(collections.defaultdict(list, {o: [r for r in handed if r["outcome"] == o]
-                                                                  for o in {r["outcome"] for r in handed}}).items()):
+        for outcome in sorted({r["outcome"] for r in handed}):
+            group = [r for r in handed if r["outcome"] == outcome]
             print(f"    {outcome:>14} ({len(group)}): |yaw| at hand-over {q(np.abs([r['handover']['yaw_deg'] for r in group]))}, "
                   f"at the end {q(np.abs([r['end']['yaw_deg'] for r in group]))}; end lateral mm {q([r['end']['lateral_mm'] for r in group])}")
     if arrived:
