@@ -29,6 +29,7 @@ from rlt.autonomy import (
     train_handoff,
     train_reward,
 )
+from rlt.autonomy.classifiers import episode_probs
 from rlt.autonomy.handoff import fire_frame, handoff_labels
 from rlt.autonomy.reward import reward_labels
 from rlt.data.collect import DemosConfig, generate_demos
@@ -36,6 +37,7 @@ from rlt.data.demos import load_dataset
 from rlt.envs.registry import make_env
 from rlt.vla.checkpoint import save_vla
 from rlt.vla.model import VLAConfig, make_vla
+from rlt.vla.policy import obs_to_batch
 
 TINY = dict(d_model=32, n_layers=1, n_heads=2, expert_d_model=32, expert_layers=1, expert_heads=2, stem_channels=8,
             num_flow_steps=2)
@@ -106,8 +108,12 @@ def test_an_always_success_reward_fails_the_precision_check(world):
     obs, _ = world.env.reset(seed=7)
     obs = {**obs, **world.env.render_cameras()}
     assert SuccessReward(Constant(0.9, "c"), 0.5)(obs, world.env.instruction) == (1.0, True)
-    r, done = SuccessReward(world.reward, 0.5)(obs, world.env.instruction)
-    assert (r, done) in ((0.0, False), (1.0, True))
+    p = float(world.reward.prob(obs_to_batch(obs, world.env.instruction))[0])  # the learned head, one live frame
+    assert SuccessReward(world.reward, p * 0.999)(obs, world.env.instruction) == (1.0, True)
+    assert SuccessReward(world.reward, p + (1 - p) * 0.001)(obs, world.env.instruction) == (0.0, False)
+    # the cached per-episode path gives what the per-frame path gives
+    ep = world.held[0]
+    np.testing.assert_allclose(episode_probs(world.reward, ep), world.reward.prob(ep.batch(slice(None))), atol=1e-6)
 
 
 def test_an_always_or_never_firing_handoff_is_caught(world):

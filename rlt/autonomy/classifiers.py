@@ -19,7 +19,7 @@ one in a test.
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, Protocol
 
@@ -62,6 +62,9 @@ class LabeledEpisode:
     success: np.ndarray  # (T,) bool: the env's success holds at the frame
     critical_step: int | None  # first control step at which the detector fired (None: never)
     grasp_step: int | None  # first control step with a part held (None: never or unknown)
+    # episode_features per VLA (id -> (vla, features)): the handoff and the reward read the same
+    # frames through the same frozen VLA, so its embeddings are computed once per episode
+    _features: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __len__(self) -> int:
         return len(self.steps)
@@ -171,8 +174,12 @@ def frame_features(vla: VLA, batch: Mapping[str, Any]) -> torch.Tensor:
 
 
 def episode_features(vla: VLA, ep: LabeledEpisode, batch_size: int = 64) -> torch.Tensor:
-    """frame_features of every frame of `ep` (T, F)."""
-    return torch.cat([frame_features(vla, ep.batch(slice(i, i + batch_size))) for i in range(0, len(ep), batch_size)])
+    """frame_features of every frame of `ep` (T, F), computed once per (VLA, episode)."""
+    hit = ep._features.get(id(vla))
+    if hit is None or hit[0] is not vla:
+        hit = ep._features[id(vla)] = (vla, torch.cat([frame_features(vla, ep.batch(slice(i, i + batch_size)))
+                                                       for i in range(0, len(ep), batch_size)]))
+    return hit[1]
 
 
 @dataclass(frozen=True)
@@ -235,7 +242,9 @@ class FrameClassifier:
 
 
 def episode_probs(model: FrameModel, ep: LabeledEpisode, batch_size: int = 64) -> np.ndarray:
-    """model.prob of every frame of `ep` (T,)."""
+    """model.prob of every frame of `ep` (T,); a learned head reads the episode's cached features."""
+    if isinstance(model, FrameClassifier):
+        return model.prob_features(episode_features(model.vla, ep, batch_size)).astype(np.float64)
     return np.concatenate([np.asarray(model.prob(ep.batch(slice(i, i + batch_size))), np.float64).reshape(-1)
                            for i in range(0, len(ep), batch_size)])
 

@@ -135,8 +135,6 @@ def summarize_timing(rows: list[dict]) -> dict:
     out = {"episodes": n, "fired": len(fired),
            "never_fired_share": (n - len(fired)) / n if n else None,
            "early_share": sum(r["early"] for r in rows) / n if n else None,
-           "before_grasp_share": (sum(r["fire_step"] < r["grasp_step"] for r in fired if r["grasp_step"] is not None)
-                                  / n if n and all(r["grasp_step"] is not None for r in rows) else None),
            "before_detector_share": float(np.mean(err < 0)) if len(err) else None,
            "after_detector_share": float(np.mean(err > 0)) if len(err) else None}
     for q in QUANTILES:
