@@ -94,6 +94,8 @@ def handover_state(env, tip_before: np.ndarray) -> dict:
     speed = 1e3 * float(np.linalg.norm(env.site_pos("plug_tip") - tip_before)) / env.dt
     return {"step": env.step_count, "lateral_mm": 1e3 * float(np.hypot(s["tip_x"], s["tip_y"])),
             "height_mm": -1e3 * float(s["tip_depth"]), "yaw_deg": float(np.degrees(s["yaw_error"])),
+            # the side it comes from: the tip's direction from the opening's axis in the port's frame
+            "bearing_deg": float(np.degrees(np.arctan2(s["tip_y"], s["tip_x"]))),
             "speed_mm_s": speed, "tilt_deg": tilt_deg(env), "in_hand_mm": in_hand_offset_mm(env)}
 
 
@@ -194,7 +196,7 @@ def main(task, vla_path, operator, episodes, execute, setting, approach_execute,
     if handed:
         hs = [r["handover"] for r in handed]
         print(f"  at the hand-over (25/50/75 %): lateral mm {q([h['lateral_mm'] for h in hs])}, height mm "
-              f"{q([h['height_mm'] for h in hs])}, |yaw| deg {q(np.abs([h['yaw_deg'] for h in hs]))} (max "
+              f"{q([h['height_mm'] for h in hs])}, bearing deg {q([h['bearing_deg'] for h in hs])}, |yaw| deg {q(np.abs([h['yaw_deg'] for h in hs]))} (max "
               f"{np.abs([h['yaw_deg'] for h in hs]).max():.1f}), tilt deg {q([h['tilt_deg'] for h in hs])}, speed mm/s {q([h['speed_mm_s'] for h in hs])}, "
               f"in hand across mm {q([h['in_hand_mm'][1] for h in hs])}")
         for outcome in sorted({r["outcome"] for r in handed}):

@@ -44,12 +44,14 @@ def recessed_hole_geoms(prefix: str, hx: float, hy: float, depth: float, wall: f
     return "\n".join(g)
 
 
-def in_hand_offset(rng: np.random.Generator, part_hy: float) -> np.ndarray:
+def in_hand_offset(rng: np.random.Generator, part_hy: float,
+                   depth: tuple[float, float] = (-0.004, 0.002)) -> np.ndarray:
     """Where a grasp leaves a connector in the hand (m, hand frame), for the critical-phase reset:
-    centred along the closing axis (x; the jaws square it), 4 mm lower to 2 mm higher between the
-    fingers, and across them anywhere the pads still bear on its whole side or it on their whole
-    face (up to |FINGER_PAD_HY - part_hy|; `part_hy`, the part's half-width across the fingers).
-    The operator's grasps stay within 1.4 mm across, a VLA's reach 8 mm (the capture radius;
-    docs/findings.md, 2026-12-22): the critical phase must read where the part sits in the hand."""
+    centred along the closing axis (x; the jaws square it), `depth` lower / higher between the
+    fingers (default 4 mm lower to 2 mm higher), and across them anywhere the pads still bear on its
+    whole side or it on their whole face (up to |FINGER_PAD_HY - part_hy|; `part_hy`, the part's
+    half-width across the fingers). The operator's grasps stay within 1.4 mm across, a VLA's reach
+    8 mm (the capture radius; docs/findings.md, 2026-12-22): the critical phase must read where the
+    part sits in the hand."""
     across = abs(scene.FINGER_PAD_HY - part_hy)
-    return np.array([0.0, rng.uniform(-across, across), rng.uniform(-0.004, 0.002)])
+    return np.array([0.0, rng.uniform(-across, across), rng.uniform(*depth)])

@@ -55,6 +55,9 @@ PORT_CENTER = np.array([0.12, 0.10])
 # The plug is held with its top 5 mm inside the fingers: tip 7.4 cm below the hand origin.
 PLUG_IN_HAND = np.array([0.0, 0.0, -0.05 - PLUG_HZ + 0.005])
 STAND_TOP = 0.03  # full-task: the plug stands on a small block, so it can be grasped from above
+STAND_XY = np.array([-0.02, -0.08])  # the block's nominal place (the full-task reset moves it +-2 cm)
+# Share of critical-phase resets that start where the full task hands over (see _reset_task).
+HANDOVER_SHARE = 0.5
 
 
 class EthernetEnv(BimanualEnv):
@@ -121,20 +124,30 @@ class EthernetEnv(BimanualEnv):
         self.set_hand_pose("left", scene.HOME_POS["left"])
         self._success_cache = (-1, False)
         if setting == "critical":
-            # Where the critical phase starts: plug held 3-5 cm above the port, up to 1.5 cm and
-            # 0.4 rad off; a careful operator then takes a few hundred steps to seat it. The yaw
-            # reaches as far as a VLA's full-task hand-overs do (up to 23 deg; the reset's earlier
-            # 0.25 rad left 4 of 18 outside every critical demo, docs/findings.md 2026-12-24).
+            # Where the critical phase starts. Half the resets hold the plug 3-5 cm above the port,
+            # up to 1.5 cm off; a careful operator then takes a few hundred steps to seat it. The
+            # other half start where the full task hands over: the operator and a VLA alike reach
+            # the detector's 25 mm edge from the block's side, 12-20 mm above the mouth, and a VLA's
+            # grasps leave the plug up to 8 mm lower / 4.5 mm higher in the hand (docs/findings.md,
+            # 2026-12-24: from such starts a VLA trained on the first kind alone seated 14/50
+            # against 31/50). The yaw reaches as far as a VLA's hand-overs do (up to 23 deg).
             yaw = self.port_yaw + rng.uniform(-0.4, 0.4)
             tilt = rng.uniform(-0.05, 0.05, 2)
             q = euler_to_quat(tilt[0], tilt[1], yaw)
-            tip_target = np.array([*self.port_xy + rng.uniform(-0.015, 0.015, 2), PORT_TOP + rng.uniform(0.03, 0.05)])
+            if rng.random() < HANDOVER_SHARE:
+                toward = STAND_XY - self.port_xy
+                bearing = np.arctan2(toward[1], toward[0]) + rng.uniform(-0.5, 0.5)
+                offset = rng.uniform(0.020, 0.0245) * np.array([np.cos(bearing), np.sin(bearing)])
+                height, depth = rng.uniform(0.012, 0.020), (-0.008, 0.0045)
+            else:
+                offset, height, depth = rng.uniform(-0.015, 0.015, 2), rng.uniform(0.03, 0.05), (-0.004, 0.002)
+            tip_target = np.array([*self.port_xy + offset, PORT_TOP + height])
             hand_pos = tip_target - quat_rotate(q, PLUG_IN_HAND + np.array([0, 0, -PLUG_HZ]))
             self.set_hand_pose("right", hand_pos, q)
-            self.place_in_hand("plug", PLUG_IN_HAND + in_hand_offset(rng, PLUG_HY))
+            self.place_in_hand("plug", PLUG_IN_HAND + in_hand_offset(rng, PLUG_HY, depth))
             self.was_grasped = True
         else:
-            stand_xy = np.array([-0.02, -0.08]) + rng.uniform(-0.02, 0.02, 2)
+            stand_xy = STAND_XY + rng.uniform(-0.02, 0.02, 2)
             m.body_pos[m.body("stand").id, :2] = stand_xy
             plug_yaw = rng.uniform(-0.5, 0.5)
             self.set_free_body_pose("plug", [*stand_xy, STAND_TOP + PLUG_HZ], euler_to_quat(0, 0, plug_yaw))
