@@ -19,7 +19,10 @@ each row also holds the state at the hand-over: where the tip is (lateral offset
 axis, height above the mouth), the plug's yaw error and lean from upright, how fast the tip moves, and where the grasp left
 the plug in the hand (its offset from the task's nominal in-hand position, across the fingers and in
 depth). The critical phase after a hand-over starts wherever the approach left it, which need not
-be where the critical resets start: this says how far apart the two are.
+be where the critical resets start: this says how far apart the two are. Each close of the right
+jaws past their hold point is recorded too (`grasps`: the hand's grasp site relative to the plug's,
+in the plug's frame, its misalignment about the closing axis, whether it took hold): why an episode
+never hands over.
 
 With `--reading` (a VLA only) it also asks whether the VLA arrives off because it misreads: at the
 arrival step its goal head reads the scene (the VLA's own observation, its own proprio, as it acts)
@@ -42,7 +45,9 @@ import click
 import numpy as np
 import torch
 
-from rlt.envs.geometry import quat_rotate
+from rlt.envs import scene
+from rlt.envs.base import CLOSING_AXIS
+from rlt.envs.geometry import quat_conj, quat_rotate, twist_about
 from rlt.envs.registry import make_env, make_teleop
 from rlt.eval.vla_eval import base_actor
 from rlt.rl.online import evaluation_seeds, with_images
@@ -99,15 +104,34 @@ def handover_state(env, tip_before: np.ndarray) -> dict:
             "speed_mm_s": speed, "tilt_deg": tilt_deg(env), "in_hand_mm": in_hand_offset_mm(env)}
 
 
+def grasp_offset(env) -> dict:
+    """Where the right hand's grasp site is from the plug's (mm, the plug's frame: x along its long
+    side = the jaws' closing axis when square, y across, z up) and how far the hand's closing axis
+    is turned from the plug's x (deg, the squaring limit is Graspable.square_within)."""
+    g = next(g for g in env.graspables if g.body == "plug")
+    site = env.data.site_xpos[env._grasp_site[scene.HAND_SIDES.index(g.side)]]
+    q_plug = env.body_quat("plug")
+    d = quat_rotate(quat_conj(q_plug), site - env.site_pos("plug_grasp"))
+    _, misaligned = twist_about(env.relative_pose("plug")[1], CLOSING_AXIS)
+    return {"step": env.step_count, "offset_mm": [round(1e3 * float(v), 1) for v in d],
+            "distance_mm": round(1e3 * float(np.linalg.norm(d)), 1), "misaligned_deg": round(float(np.degrees(misaligned)), 1)}
+
+
 def run(env, policy, seed: int, height: float, setting: str = "critical", vla=None) -> dict:
-    """One episode; with `vla`, its goal head's reading at the arrival step (`reading`)."""
+    """One episode; with `vla`, its goal head's reading at the arrival step (`reading`). In the full
+    task, each time the right jaws close past the hold point (where the env decides a grasp): where
+    the hand was and whether it took hold (`grasps`)."""
     obs, info = env.reset(seed=seed, options={"setting": setting})
     policy.reset(seed=seed)
-    arrival, handover, force, done = None, None, 0.0, False
+    arrival, handover, force, done, grasps = None, None, 0.0, False, []
+    right = scene.HAND_SIDES.index("right")
     while not done:
         tip_before = env.site_pos("plug_tip").copy()
+        grip_before, before = env._grip[right], grasp_offset(env) if setting == "full" else None
         obs, _, terminated, truncated, info = env.step(policy.act(obs))
         done = terminated or truncated
+        if before is not None and grip_before < scene.GRIP_HOLD <= env._grip[right]:
+            grasps.append({**before, "held": env.is_grasped("plug")})
         force = max(force, float(env.part_force_peak))
         if handover is None and setting == "full" and env.critical_latched:
             handover = handover_state(env, tip_before)
@@ -123,7 +147,7 @@ def run(env, policy, seed: int, height: float, setting: str = "critical", vla=No
     end = {"lateral_mm": 1e3 * float(np.hypot(s["tip_x"], s["tip_y"])), "depth_mm": 1e3 * float(s["tip_depth"]),
            "yaw_deg": float(np.degrees(s["yaw_error"]))}
     return {"seed": seed, "outcome": outcome, "steps": env.step_count, "peak_force_n": round(force, 1),
-            "handover": handover, "arrival": arrival, "end": end}
+            "handover": handover, "arrival": arrival, "end": end, "grasps": grasps}
 
 
 @click.command()
@@ -193,6 +217,15 @@ def main(task, vla_path, operator, episodes, execute, setting, approach_execute,
     handed = [r for r in rows if r["handover"] is not None]
     if setting == "full":
         print(f"  handed over {len(handed)}/{episodes}; successes among them {sum(r['outcome'] == 'success' for r in handed)}")
+        attempts = [g for r in rows for g in r["grasps"]]
+        missed = [g for g in attempts if not g["held"]]
+        print(f"  grasps: {len(attempts)} closes in {episodes} episodes, {len(attempts) - len(missed)} took hold; "
+              f"episodes never holding {sum(not any(g['held'] for g in r['grasps']) for r in rows)}")
+        for name, group in (("held", [g for g in attempts if g["held"]]), ("missed", missed)):
+            if group:
+                off = np.abs([g["offset_mm"] for g in group])
+                print(f"    {name} ({len(group)}): distance mm {q([g['distance_mm'] for g in group])}, |x| {q(off[:, 0])}, "
+                      f"|y| {q(off[:, 1])}, |z| {q(off[:, 2])}, misaligned deg {q([g['misaligned_deg'] for g in group])}")
     if handed:
         hs = [r["handover"] for r in handed]
         print(f"  at the hand-over (25/50/75 %): lateral mm {q([h['lateral_mm'] for h in hs])}, height mm "

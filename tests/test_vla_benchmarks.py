@@ -135,3 +135,7 @@ def test_arrival_records_the_state_at_the_full_tasks_hand_over(tmp_path):
     assert row["outcome"] == "success" and row["arrival"]["step"] > h["step"] > 0, row
     assert h["lateral_mm"] < 25 and h["height_mm"] < 55 and abs(h["yaw_deg"]) < 1 and h["speed_mm_s"] > 0, h
     assert len(h["in_hand_mm"]) == 3 and "handed over 1/1" in result.output
+    # its grasp: one close of the jaws, within the 8 mm capture radius and square, that took hold
+    (g,) = row["grasps"]
+    assert g["held"] and g["distance_mm"] < 8 and g["misaligned_deg"] < 40 and g["step"] < h["step"], g
+    assert "1 took hold" in result.output
