@@ -240,6 +240,54 @@ stages:
         - reports/warmup/${item}.json:
             cache: false
 
+  train_autonomy:
+    # the learned handoff and reward (issue 21), per task in autonomy.tasks; a failed check is a
+    # result in the json and the model files, not a failed stage (a learned RL run refuses the model)
+    foreach: ${autonomy.tasks}
+    do:
+      cmd: python stages/train_autonomy.py --task ${item}
+      deps:
+        - stages/train_autonomy.py
+        - stages/_common.py
+        - rlt/autonomy
+        - rlt/config.py
+        - rlt/utils.py
+        - rlt/data/__init__.py
+        - rlt/data/demos.py
+        - rlt/data/collect.py  # the episodes' seed streams
+        - rlt/eval/__init__.py
+        - rlt/eval/probes.py  # the near-miss policies
+        - rlt/vla
+        - rlt/envs/__init__.py
+        - rlt/envs/base.py
+        - rlt/envs/fixtures.py
+        - rlt/envs/geometry.py
+        - rlt/envs/registry.py
+        - rlt/envs/scene.py
+        - rlt/envs/teleop.py
+        - rlt/envs/tasks/__init__.py
+        - rlt/envs/tasks/${item}.py
+        - data/vla/${item}.pt
+      params:  # not `tasks` (which stages exist)
+        - autonomy.seed
+        - autonomy.train_full
+        - autonomy.train_critical
+        - autonomy.heldout_full
+        - autonomy.heldout_critical
+        - autonomy.near_miss_train
+        - autonomy.near_miss_heldout
+        - autonomy.stride
+        - autonomy.hold_steps
+        - autonomy.classifier
+        - autonomy.handoff
+        - autonomy.reward
+        - autonomy.threads
+      outs:
+        - data/autonomy/${item}/handoff.pt
+        - data/autonomy/${item}/reward.pt
+        - reports/autonomy/${item}.json:
+            cache: false
+
   train_online:
     matrix:
       task: ${train_online.tasks}
@@ -260,6 +308,7 @@ stages:
       - rlt/rl
       - rlt/vla
       - rlt/rl_token
+      - rlt/autonomy  # train_online.handoff / reward: learned
       - rlt/envs/__init__.py
       - rlt/envs/base.py
       - rlt/envs/fixtures.py
@@ -272,6 +321,10 @@ stages:
       - data/vla/${item.task}.pt
       - data/vla/${item.task}_rl_token.pt
       - data/warmup/${item.task}/buffer.pt
+      # the learned handoff and reward (read only when train_online.handoff / reward is learned):
+      # the folder of every train_autonomy stage's models, so DVC runs those first (DVC cannot
+      # name data/autonomy/<task> here: autonomy.tasks need not hold every train_online task)
+      - data/autonomy
     params:
       - train_online
     outs:
@@ -390,6 +443,7 @@ stages:
       - reports/metrics/base_vla.json
       - reports/videos
       - reports/tasks
+      - reports/autonomy  # the learned handoff and reward's checks (figure autonomy.png), every train_autonomy task
       # teleop medians (the speed figure's fallback), one per task in generate_demos.tasks
       - reports/demos/ethernet.json
       - reports/demos/charger.json

@@ -179,6 +179,34 @@ train_online:  # rlt.rl.online.TrainOnlineConfig (DVC matrix: task x seed); size
   env: {}
   teleop: {}
   threads: 1
+  # Where the full task's handoff and the sparse +1 come from (issue 21): "detector", the env's
+  # privileged critical-phase and success detectors, or "learned", the train_autonomy stage's
+  # models (data/autonomy/<task>/), refused when they failed their checks; evaluation always scores
+  # with the success detector. For a task in autonomy.tasks, e.g. (docs/autonomy.md):
+  #   dvc exp run -S train_online.handoff=learned -S train_online.reward=learned -S 'train_online.tasks=[ethernet]'
+  handoff: detector
+  reward: detector
+
+autonomy:  # rlt.autonomy.pipeline.AutonomyConfig: the learned handoff and reward per task (stage train_autonomy)
+  tasks: [ethernet]  # dvc.yaml foreach; a learned train_online run needs its task here
+  seed: 0  # operator episodes on the teleop-statistics seeds (the demos, so the VLA, never saw them)
+  # operator episodes to train on / hold out, and near misses (scripted policies pressing on the rim):
+  # ~2 min per task on one core (docs/autonomy.md)
+  train_full: 20
+  train_critical: 10
+  heldout_full: 10
+  heldout_critical: 5
+  near_miss_train: 10
+  near_miss_heldout: 5
+  # control steps between frames: the handoff is checked at the re-plan cadence it runs at
+  # (train_online.approach_execute_steps; a learned run refuses another), the reward at RL's rlt.stride.
+  # Every 5 steps instead, the reward's held-out precision was 0.86 (< 0.9: refused) against 0.93 here.
+  stride: 2
+  hold_steps: 25  # the hands hold still this long after a success: its positive frames
+  classifier: {}  # rlt.autonomy.classifiers.ClassifierConfig overrides (MLP head on the frozen VLA's features)
+  handoff: {}  # rlt.autonomy.handoff.HandoffConfig: threshold 0.5, 3 consecutive re-plans, check limits
+  reward: {}  # rlt.autonomy.reward.RewardConfig: threshold 0.5, check floors precision 0.9, recall 0.5
+  threads: 1
 
 report:  # the videos and report stages
   video_tasks: [ethernet]  # base VLA vs RLT GIFs (one evaluation episode each)

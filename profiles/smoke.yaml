@@ -28,6 +28,8 @@ train_online:
   final_eval_episodes_full: 1
   env: {critical_time_limit: 1.0, full_time_limit: 3.0}
 ablations: {seeds: [0]}
+autonomy: {train_full: 1, train_critical: 1, heldout_full: 1, heldout_critical: 0, near_miss_train: 1,
+           near_miss_heldout: 1, hold_steps: 20, classifier: {hidden: 16, steps: 20}}
 baselines:
   seeds: [0]
   hil_serl: {demo_episodes: 1, episodes_critical: 1, initial_updates: 10, eval_every: 1, eval_episodes: 1, final_eval_episodes: 1,

@@ -28,6 +28,7 @@ SECTIONS = {
     "eval_base": "rlt.eval.vla_eval:EvalBaseConfig",
     "warmup": "rlt.rl.online:WarmupConfig",
     "train_online": "rlt.rl.online:TrainOnlineConfig",
+    "autonomy": "rlt.autonomy.pipeline:AutonomyConfig",
     "ablations": "rlt.ablations:AblationsConfig",
     "baselines": "rlt.baselines.runner:BaselinesConfig",
 }
@@ -35,8 +36,9 @@ SECTIONS = {
 UNTYPED_SECTIONS = {"report": {"video_tasks", "video_seed"}}
 
 # Dotted keys whose value is a task name, a list of them, or a mapping keyed by them.
-TASK_KEYS = ("generate_demos.tasks", "generate_corpus.tasks", "pretrain_vla.tasks", "train_online.tasks", "train_online.task_rlt",
-             "train_online.episodes_full", "ablations.task", "baselines.tasks", "report.video_tasks")
+TASK_KEYS = ("generate_demos.tasks", "generate_corpus.tasks", "pretrain_vla.tasks", "train_online.tasks",
+             "train_online.task_rlt", "train_online.episodes_full", "ablations.task", "baselines.tasks",
+             "report.video_tasks", "autonomy.tasks")
 
 
 def config_class(section: str) -> type:
@@ -98,6 +100,26 @@ def check_params(params: dict, where: str = "params.yaml") -> list[str]:
         section, leaf = key.split(".", 1)
         if not any(f"{section}: {leaf}:" in q or f"{key}:" in q for q in problems):
             problems += task_problems(params, where, [key])
+    online = params.get("train_online") or {}
+    learned = [k for k in ("handoff", "reward") if online.get(k) == "learned"]
+    if learned and not any(f"{where}: train_online" in q or f"{where}: autonomy" in q for q in problems):
+        from rlt.autonomy.pipeline import AutonomyConfig
+        from rlt.rl.online import TrainOnlineConfig
+
+        trained = _get(params, "autonomy.tasks")
+        trained = AutonomyConfig().tasks if trained is None else trained
+        wanted = online.get("tasks")
+        missing = [t for t in (TrainOnlineConfig().tasks if wanted is None else wanted) if t not in trained]
+        if missing:
+            problems.append(f"{where}: train_online.{'/'.join(learned)}: learned needs the learned models of "
+                            f"{missing}, which autonomy.tasks does not list (stage train_autonomy); add them there")
+        cadence = (online.get("approach_execute_steps") or online.get("execute_steps")
+                   or TrainOnlineConfig().execute_steps)
+        stride = _get(params, "autonomy.stride") or AutonomyConfig().stride
+        if "handoff" in learned and stride != cadence:
+            problems.append(f"{where}: autonomy.stride: {stride}, but train_online.handoff: learned re-plans every "
+                            f"{cadence} steps (train_online.approach_execute_steps): the handoff must be checked at "
+                            f"the cadence it runs at")
     pre = params.get("pretrain_vla") or {}
     if pre.get("use_corpus", False):
         from rlt.vla.recipes import TASK_NAMES

@@ -14,6 +14,7 @@ a cluster). A problem the user must fix (bad params, a missing input, a diverged
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import tempfile
 from pathlib import Path
@@ -87,14 +88,17 @@ def _then(first: Callable[[dict], None], extra: Callable[[dict], None] | None) -
 def run_rlt(task: str, seed: int, params_path: str | Path = "params.yaml", root: str | Path = ".", *,
             vla_dir: str | Path | None = None, warmup_dir: str | Path | None = None,
             out_dir: str | Path | None = None, log: Log = print,
-            on_checkpoint: Callable[[dict], None] | None = None) -> dict:
+            on_checkpoint: Callable[[dict], None] | None = None, autonomy_dir: str | Path | None = None) -> dict:
     """One RLT run (Alg. 1) on `task` with `seed`, resumable; returns its metrics (summarize_run).
 
     Writes <out_dir>/<task>/<seed>/ (default out_dir: <root>/data/runs/rlt): checkpoint.pt keyed
     by the run's params hash, episodes.parquet, eval.parquet, metrics.json, rewritten at every
     checkpoint. A checkpoint with this run's params hash is resumed (a finished one returns its
     rows at once); another hash starts fresh and says so. `on_checkpoint(result)` runs after the
-    outputs of each checkpoint are written."""
+    outputs of each checkpoint are written. train_online.handoff / reward "learned" read
+    <autonomy_dir>/<task>/handoff.pt / reward.pt (default <root>/data/autonomy, the train_autonomy
+    stage's) and refuse, before any work, a missing model or one whose check failed; a learned
+    reward also leaves the warmup stage's buffer out (its rewards are the privileged detector's)."""
     from rlt.envs.registry import TASKS
     from rlt.rl.online import TrainOnlineConfig, load_checkpoint, summarize_run, train_online
     from rlt.rl_token.checkpoint import load_vla_and_rl_token
@@ -108,14 +112,22 @@ def run_rlt(task: str, seed: int, params_path: str | Path = "params.yaml", root:
     cfg = _load_params(params_path, "train_online", TrainOnlineConfig)
     vla_path, tok_path = vla_dir / f"{task}.pt", vla_dir / f"{task}_rl_token.pt"
     warmup_path = warmup_dir / task / "buffer.pt"
-    _require_files(vla_path, tok_path, warmup_path)
+    _require_files(vla_path, tok_path, *([] if cfg.reward == "learned" else [warmup_path]))
+    autonomy = autonomy_paths(cfg, task, root / "data/autonomy" if autonomy_dir is None else autonomy_dir)
+    vla, tok = load_vla_and_rl_token(vla_path, tok_path, device="cpu")
+    learned = load_autonomy(autonomy, vla)
     out = out_dir / task / str(seed)
     out.mkdir(parents=True, exist_ok=True)
-    vla, tok = load_vla_and_rl_token(vla_path, tok_path, device="cpu")
-    warmup = load_checkpoint(warmup_path)
+    warmup = None
+    if cfg.reward == "learned":
+        log(f"train_online {task}/{seed}: learned reward: the warmup stage's buffer (the privileged detector's "
+            f"rewards) is not used; the run collects its own {cfg.rlt.warmup_steps} warmup steps")
+    else:
+        warmup = load_checkpoint(warmup_path)
     try:
         result = train_online(cfg, task, seed, vla, tok, out / "checkpoint.pt", warmup=warmup,
-                              on_checkpoint=_then(lambda r: write_run_outputs(out, r), on_checkpoint), log=log)
+                              on_checkpoint=_then(lambda r: write_run_outputs(out, r), on_checkpoint), log=log,
+                              **learned)
     except FloatingPointError as e:
         raise RunError(f"train_online {task}/{seed} diverged: {e}. The last good checkpoint "
                        f"{out / 'checkpoint.pt'} is intact; lower the learning rates or fix the "
@@ -125,6 +137,38 @@ def run_rlt(task: str, seed: int, params_path: str | Path = "params.yaml", root:
     log(f"train_online {task}/{seed}: {s.get('final_eval')} robot s / wall s = "
         f"{s.get('robot_seconds_per_wall_second', float('nan')):.2f}")
     return s
+
+
+def autonomy_paths(cfg, task: str, autonomy_dir: str | Path) -> dict[str, Path]:
+    """The learned models train_online's `handoff` / `reward` options ask for ({} by default),
+    checked now: RunError if one is missing or failed its check in the train_autonomy stage."""
+    from rlt.autonomy.pipeline import checked_meta
+
+    paths = {k: Path(autonomy_dir) / task / f"{k}.pt" for k in ("handoff", "reward") if getattr(cfg, k) == "learned"}
+    for key, path in paths.items():
+        try:
+            meta = checked_meta(path)
+        except ValueError as e:
+            raise RunError(f"train_online.{key}: learned: {e}") from None
+        # The handoff's hysteresis counts re-plans: checked at another cadence, its verdict and
+        # its lag would not be this run's.
+        cadence = cfg.approach_execute_steps or cfg.execute_steps
+        if key == "handoff" and meta.get("stride") not in (None, cadence):
+            raise RunError(f"train_online.handoff: learned: {path} was checked with a re-plan every {meta['stride']} "
+                           f"steps (autonomy.stride), this run's base re-plans every {cadence} "
+                           f"(train_online.approach_execute_steps): set autonomy.stride: {cadence} and rerun "
+                           f"train_autonomy")
+    return paths
+
+
+def load_autonomy(paths: dict[str, Path], vla) -> dict:
+    """autonomy_paths' models on `vla`, as train_online's `handoff` / `reward` arguments."""
+    from rlt.autonomy.pipeline import load_handoff, load_reward
+
+    try:
+        return {k: (load_handoff if k == "handoff" else load_reward)(p, vla) for k, p in paths.items()}
+    except ValueError as e:  # e.g. trained on another VLA than this run's
+        raise RunError(str(e)) from None
 
 
 def run_ablation(variant: str, seed: int, params_path: str | Path = "params.yaml", root: str | Path = ".", *,
@@ -141,7 +185,10 @@ def run_ablation(variant: str, seed: int, params_path: str | Path = "params.yaml
     resnet_path = root / "data/vision/resnet10.pt" if resnet_path is None else resnet_path
     out_dir = root / "data/runs/ablations" if out_dir is None else Path(out_dir)
     acfg = _load_params(params_path, "ablations", AblationsConfig)
-    cfg = _load_params(params_path, "train_online", TrainOnlineConfig)
+    # The ablations measure RLT's parts with the privileged handoff and reward: train_online's
+    # learned ones (issue 21) are an experiment on RLT itself, and their params hash is unchanged.
+    cfg = dataclasses.replace(_load_params(params_path, "train_online", TrainOnlineConfig),
+                              handoff="detector", reward="detector")
     if variant not in acfg.variants:
         raise RunError(f"--variant {variant!r} is not in params.yaml ablations.variants ({sorted(acfg.variants)})")
     spec, task = acfg.variants[variant], acfg.task

@@ -7,6 +7,8 @@ by the run's params hash), episodes.parquet (one row per warmup/training episode
 eval.parquet (periodic deterministic evaluation rows) and metrics.json. The Parquet and json
 are rewritten at every checkpoint. Rerunning after a kill resumes from the checkpoint if its
 params hash matches; otherwise the run starts fresh and says so (never a silent resume).
+With train_online.handoff / reward: learned it also reads data/autonomy/<task>/handoff.pt /
+reward.pt (stage train_autonomy) and refuses a missing model or one that failed its check.
 The run itself is rlt.runs.run_rlt, which `rlt grid` calls too.
 """
 
@@ -31,12 +33,16 @@ from rlt.runs import RunError, run_rlt
               help="Reads WARMUP_DIR/<task>/buffer.pt.")
 @click.option("--out-dir", default="data/runs/rlt", show_default=True, type=click.Path(file_okay=False),
               help="Writes OUT_DIR/<task>/<seed>/.")
-def main(task: str, seed: int, params_path: str, vla_dir: str, warmup_dir: str, out_dir: str) -> None:
+@click.option("--autonomy-dir", default="data/autonomy", show_default=True, type=click.Path(file_okay=False),
+              help="Reads AUTONOMY_DIR/<task>/handoff.pt / reward.pt when train_online.handoff / reward is learned.")
+def main(task: str, seed: int, params_path: str, vla_dir: str, warmup_dir: str, out_dir: str,
+         autonomy_dir: str) -> None:
     """Train the RLT actor-critic online on one task with one seed."""
     episodes = len(load_params(params_path, "train_online", TrainOnlineConfig).schedule(task))
     try:
         with LogProgress(f"train_online {task}/{seed}", episodes, training_episodes) as log:
-            run_rlt(task, seed, params_path, vla_dir=vla_dir, warmup_dir=warmup_dir, out_dir=out_dir, log=log)
+            run_rlt(task, seed, params_path, vla_dir=vla_dir, warmup_dir=warmup_dir, out_dir=out_dir, log=log,
+                    autonomy_dir=autonomy_dir)
     except RunError as e:
         raise click.ClickException(str(e)) from None
 

@@ -174,7 +174,7 @@ def test_rollout_refuses_missing_or_wrong_inputs(checkpoints, tmp_path):
 # --- stages: help text and progress ------------------------------------------------------------
 
 STAGES = ("generate_demos", "demos_report", "pretrain_vla", "pretrain_resnet", "eval_base", "warmup",
-          "train_online", "ablations", "baselines")
+          "train_online", "ablations", "baselines", "train_autonomy")
 
 
 @pytest.mark.parametrize("stage", STAGES)

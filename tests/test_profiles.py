@@ -9,6 +9,7 @@ import pytest
 import yaml
 
 from rlt.ablations import AblationsConfig
+from rlt.autonomy.pipeline import AutonomyConfig
 from rlt.baselines.runner import BaselinesConfig
 from rlt.config import from_dict
 from rlt.data.collect import DemosConfig
@@ -23,7 +24,8 @@ from rlt.vla.recipes import PretrainConfig
 ROOT = Path(__file__).resolve().parents[1]
 SECTIONS = {"generate_demos": DemosConfig, "generate_corpus": CorpusConfig, "pretrain_vla": PretrainConfig, "pretrain_resnet": ResNetPretrainConfig,
             "finetune_vla": FinetuneConfig, "eval_base": EvalBaseConfig, "warmup": WarmupConfig,
-            "train_online": TrainOnlineConfig, "ablations": AblationsConfig, "baselines": BaselinesConfig}
+            "train_online": TrainOnlineConfig, "ablations": AblationsConfig, "baselines": BaselinesConfig,
+            "autonomy": AutonomyConfig}
 PARAMS = yaml.safe_load((ROOT / "params.yaml").read_text())
 
 

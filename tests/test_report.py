@@ -226,3 +226,30 @@ def test_evaluate_without_base_fails_clearly(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     r = CliRunner().invoke(evaluate.main, [])
     assert r.exit_code != 0 and "eval_base" in r.output
+
+
+def test_report_draws_the_autonomy_figure_when_train_autonomy_reports_exist(results, monkeypatch):
+    """reports/autonomy/<task>.json (stage train_autonomy) -> figures/autonomy.png and its README section."""
+    import evaluate
+    import report
+
+    monkeypatch.chdir(results)
+    assert CliRunner().invoke(evaluate.main, []).exit_code == 0
+    rows = [{"error_steps": e} for e in (8, 9, 10, 12, None)]
+    rep = {"task": "ethernet", "checks": {"handoff": "ok", "reward": "reward model 'reward': precision 0.870 ..."},
+           "handoff": {"all": {"episodes": 5, "fired": 4}, "rows": rows},
+           "reward": {"all": {"precision": 0.87, "recall": 0.76, "fp": 10, "tp": 69, "false_success_episodes": 1,
+                              "failed_episodes": 4}},
+           "reward_config": {"threshold": 0.5, "min_precision": 0.9, "min_recall": 0.5}}
+    (results / "reports/autonomy").mkdir(parents=True)
+    (results / "reports/autonomy/ethernet.json").write_text(json.dumps(rep))
+    r = CliRunner().invoke(report.main, ["--demos-dir", str(results / "no_demos")])
+    assert r.exit_code == 0, r.output
+    assert (results / "reports/figures/autonomy.png").exists()
+    assert "![autonomy](figures/autonomy.png)" in (results / "reports/README.md").read_text()
+    from rlt.report.figures import fig_autonomy
+
+    fig = fig_autonomy({"ethernet": rep})
+    titles = " ".join(ax.get_title() for ax in fig.axes)
+    assert "handoff (ok)" in titles and "reward (refused)" in titles and "1 never fired" in titles
+    plt.close(fig)

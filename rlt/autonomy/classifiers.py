@@ -280,23 +280,32 @@ def train_classifier(name: str, vla: VLA, episodes: list[LabeledEpisode],
 # --- checkpoints -----------------------------------------------------------------------------
 
 
-def save_classifier(model: FrameClassifier, path: str | os.PathLike, config: ClassifierConfig) -> str:
-    """Write the head with the hash of the VLA it reads; returns the head's content hash."""
+def save_classifier(model: FrameClassifier, path: str | os.PathLike, config: ClassifierConfig,
+                    meta: dict | None = None) -> str:
+    """Write the head with the hash of the VLA it reads (and `meta`: e.g. its check's verdict and
+    the thresholds it was checked at); returns the head's content hash."""
     sd = {k: v.detach().cpu().clone() for k, v in model.head.state_dict().items()}
     h = state_dict_hash(sd)
     atomic_torch_save({"kind": "frame_classifier", "format_version": FORMAT_VERSION, "name": model.name,
                        "config": asdict(config), "in_dim": int(model.head.mean.numel()), "state_dict": sd, "hash": h,
-                       "vla_hash": vla_hash(model.vla)}, path)
+                       "vla_hash": vla_hash(model.vla), "meta": meta or {}}, path)
     return h
+
+
+def classifier_meta(path: str | os.PathLike) -> dict:
+    """The `meta` a classifier was saved with (no VLA needed: readable before any work)."""
+    return read_checkpoint(path, "frame_classifier").get("meta") or {}
 
 
 def load_classifier(path: str | os.PathLike, vla: VLA) -> FrameClassifier:
     """A saved head on `vla`; refuses a VLA other than the one it was trained on (its embeddings
-    would mean something else, silently)."""
+    would mean something else, silently). The classifier carries its `checkpoint_hash` and `meta`."""
     ckpt = read_checkpoint(path, "frame_classifier")
     if ckpt["vla_hash"] != vla_hash(vla):
         raise ValueError(f"{path}: classifier {ckpt['name']!r} was trained on VLA {ckpt['vla_hash'][:12]}, "
                          f"not on this one ({vla_hash(vla)[:12]})")
     head = Head(ckpt["in_dim"], ClassifierConfig.from_dict(ckpt["config"]).hidden)
     head.load_state_dict(ckpt["state_dict"])
-    return FrameClassifier(ckpt["name"], vla, head)
+    model = FrameClassifier(ckpt["name"], vla, head)
+    model.checkpoint_hash, model.meta = ckpt["hash"], ckpt.get("meta") or {}
+    return model

@@ -61,6 +61,9 @@ class EnvConfig:
     max_drot: float = 0.04  # radians per control step at |a| = 1 (2 rad/s)
     critical_time_limit: float = 12.0  # seconds, critical-phase setting
     full_time_limit: float = 30.0  # seconds, full-task setting
+    # False: a true success does not end the episode (failures and time limits still do; info
+    # still says "success"), so that a learned reward alone ends it (train_online.reward: learned)
+    terminate_on_success: bool = True
 
     def __post_init__(self):
         if self.image_size < 16 or self.image_size > 512:
@@ -264,11 +267,12 @@ class BimanualEnv(gym.Env):
         failure = (not success) and self.is_failure()
         if not np.all(np.isfinite(self.data.qpos)):
             raise FloatingPointError(f"{self.task_name}: simulation state became non-finite at step {self.step_count}")
-        truncated = (not success and not failure) and self.step_count >= self.time_limit_steps
+        terminated = failure or (success and self.config.terminate_on_success)
+        truncated = not terminated and self.step_count >= self.time_limit_steps
         reward = 1.0 if success else 0.0
         if self.render_mode == "human":
             self.render()
-        return self._observation(), reward, success or failure, truncated, self._info(success, failure)
+        return self._observation(), reward, terminated, truncated, self._info(success, failure)
 
     def close(self):
         if self._renderer is not None:

@@ -7,7 +7,8 @@ Inputs: <metrics_dir>/summary.json (every table cell), episodes.parquet (the spe
 per-episode durations), curves.csv (the learning curves), base_vla.json (where the base VLA's
 episodes end; a metrics dir from before it existed gets a line saying so); the teleoperator's per-episode
 critical-phase durations from <demos_dir>/<task>/meta/episodes.jsonl when the demos are there,
-else only the teleop medians of <demos_report_dir>/<task>.json (the generate_demos reports).
+else only the teleop medians of <demos_report_dir>/<task>.json (the generate_demos reports); the
+train_autonomy stage's <report_dir>/autonomy/<task>.json when there (figure autonomy.png).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from rlt.report.figures import FIGURES
+from rlt.report.figures import FIGURES, fig_autonomy
 from rlt.report.readme import render_readme
 
 REQUIRED = ("summary.json", "episodes.parquet", "curves.csv")
@@ -85,18 +86,24 @@ def _atomic_savefig(fig, path: Path) -> None:
 
 def build_report(metrics_dir: Path | str = "reports/metrics", report_dir: Path | str = "reports", *,
                  demos_dir: Path | str = "data/demos", demos_report_dir: Path | str = "reports/demos",
-                 note: str | None = None, log=print) -> list[Path]:
+                 autonomy_dir: Path | str | None = None, note: str | None = None, log=print) -> list[Path]:
     """Write <report_dir>/figures/<name>.png for every figure and <report_dir>/README.md;
     returns the paths written. `note` is printed at the top of the README (e.g. which version
-    of the tasks these results come from)."""
+    of the tasks these results come from). Where <autonomy_dir> (default <report_dir>/autonomy)
+    holds train_autonomy reports, also figures/autonomy.png."""
     import matplotlib.pyplot as plt
 
     tables = load_tables(metrics_dir, demos_dir, demos_report_dir)
     report = Path(report_dir)
     fig_dir = report / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
+    figures = dict(FIGURES)
+    autonomy = {p.stem: json.loads(p.read_text())
+                for p in sorted(Path(report / "autonomy" if autonomy_dir is None else autonomy_dir).glob("*.json"))}
+    if autonomy:
+        figures["autonomy"] = lambda t: fig_autonomy(autonomy)
     written = []
-    for name, make in FIGURES.items():
+    for name, make in figures.items():
         fig = make(tables)
         _atomic_savefig(fig, fig_dir / f"{name}.png")
         plt.close(fig)

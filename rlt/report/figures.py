@@ -400,6 +400,56 @@ def fig_tasks(stills: dict[str, dict[str, np.ndarray]], instructions: dict[str, 
     return fig
 
 
+def fig_autonomy(reports: dict[str, dict]) -> plt.Figure:
+    """The learned handoff and reward on held-out episodes (issue 21), one column per task, from the
+    train_autonomy stage's reports/autonomy/<task>.json: top, the handoff's timing error against the
+    privileged detector (control steps, negative = early) per held-out full-task episode; bottom,
+    the reward's frame-level precision and recall against the floors its check applies (dashed).
+    Each panel's title carries its check's verdict."""
+    tasks = [t for t in TASK_ORDER if t in reports] + [t for t in reports if t not in TASK_ORDER]
+    fig, axes = plt.subplots(2, max(1, len(tasks)), figsize=(3.6 * max(1, len(tasks)), 5.6), squeeze=False)
+    if not tasks:
+        for ax in axes[:, 0]:
+            _empty(ax, "no reports/autonomy/<task>.json")
+        return fig
+    for i, task in enumerate(tasks):
+        r, top, bottom = reports[task], axes[0, i], axes[1, i]
+        verdict = {k: "ok" if v == "ok" else "refused" for k, v in r["checks"].items()}
+        h = r["handoff"]["all"]
+        err = [row["error_steps"] for row in r["handoff"]["rows"] if row["error_steps"] is not None]
+        if err:
+            top.hist(err, bins=min(20, max(5, len(set(err)))), color="#1f77b4", edgecolor="white")
+            top.axvline(0, color="black", lw=0.8)
+            top.axvline(float(np.median(err)), color="#d62728", ls="--", lw=1, label=f"median {np.median(err):g}")
+            top.legend(fontsize=7)
+        else:
+            _empty(top, "no timing error")
+        never = h["episodes"] - h["fired"]
+        top.set_title(f"{task.replace('_', ' ')}: handoff ({verdict['handoff']})\n{h['episodes']} held-out episodes, "
+                      f"{never} never fired", fontsize=8)
+        top.set_xlabel("fire step - detector step (control steps)", fontsize=8)
+        top.set_ylabel("episodes", fontsize=8)
+        w, cfg = r["reward"]["all"], r["reward_config"]
+        vals = [w["precision"] or 0.0, w["recall"] or 0.0]
+        floors = [cfg["min_precision"], cfg["min_recall"]]
+        bars = bottom.bar([0, 1], vals, 0.6, color=["#2ca02c", "#9467bd"])
+        bars.values = vals  # tests read them back
+        for x, v, f in zip((0, 1), vals, floors):
+            bottom.plot([x - 0.4, x + 0.4], [f, f], color="black", ls="--", lw=1)
+            bottom.text(x, max(v - 0.03, 0.02), f"{v:.2f}", ha="center", va="top" if v > 0.05 else "bottom",
+                        fontsize=8, color="white" if v > 0.05 else "black")
+            bottom.text(x - 0.38, f + 0.01, f"floor {f:g}", ha="left", va="bottom", fontsize=6)
+        bottom.set_xticks([0, 1], ["precision", "recall"])
+        bottom.set_ylim(0, 1.1)
+        premature = (f"\nbefore the true success in {w['premature_success_episodes']} of {w['successful_episodes']} "
+                     "successful" if "premature_success_episodes" in w else "")
+        bottom.set_title(f"reward ({verdict['reward']}): {w['fp']} false / {w['tp']} true success frames\n"
+                         f"fires in {w['false_success_episodes']} of {w['failed_episodes']} failed episodes"
+                         f"{premature}", fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
 FIGURES = {
     "results_throughput": lambda t: fig_throughput(t["summary"]),
     "results_success": lambda t: fig_success(t["summary"]),

@@ -35,6 +35,10 @@ FIGURE_CAPTIONS = {
              "histograms with dashed medians: the teleoperator's demos (green), the base VLA (grey) and RLT "
              "(yellow), all final evaluation episodes.",
     "speed_by_task": "The speed histograms of every task.",
+    "autonomy": "The learned handoff and reward on held-out episodes (issue 21, stage train_autonomy): the "
+                "handoff's firing step minus the privileged critical-phase detector's, per full-task episode, "
+                "and the success classifier's precision and recall against its check's floors (dashed); a model "
+                "whose check says \"refused\" is never used by an RL run.",
 }
 TELEOP_FALLBACK = ("The teleoperator's per-episode durations come from data/demos (not in this checkout when the "
                    "report was drawn); the green dotted line is the teleop median of reports/demos/<task>.json.")

@@ -6,7 +6,8 @@
               before it has been trained (an untrained actor is a random tanh MLP, not the VLA);
     each training episode:
       full-task setting: the base VLA (prefix of `approach_execute_steps` per chunk) runs until the
-              critical-phase detector fires, then control passes to RL (critical-phase handoff);
+              critical-phase detector fires, then control passes to RL (critical-phase handoff;
+              `handoff: learned`: until a learned handoff fires at a re-plan, issue 21);
               critical-phase setting: RL runs from the reset;
       every chunk boundary: the frozen VLA gives x = (z_rl, proprio) and the reference chunk;
               the simulated operator takes over if the policy is clearly failing
@@ -14,7 +15,9 @@
       every executed RL-segment step goes to the stride-2 chunk replay (human actions replace
               the reference), with the reference chunk aligned with it at the steps a
               transition starts on (a fresh VLA sample at each stride offset); only those steps
-              are stored and trained on;
+              are stored and trained on; the sparse +1 is the success detector's (`reward:
+              learned`: a learned success classifier's, which also ends the episode; evaluation
+              scores with the detector either way);
       after every chunk: the learner catches up to `utd_ratio` critic updates per stored
               transition (`learner: sync`, deterministic), or a learner process trains
               meanwhile and the rollout picks up its newest actor weights (`learner: async`;
@@ -79,6 +82,9 @@ TUNING_SEED_BASE = 5_000_000
 TUNING_RUN_SEEDS = range(100, 200)  # run seeds of tuning runs (eval_seed_set: tuning); reported runs use 0-2
 EVAL_SEED_SETS = ("report", "tuning")
 LEARNERS = ("sync", "async", "async_split")  # rlt/rl/learner.py
+# Where the handoff and the +1 come from: the env's privileged detectors (info["critical_phase"],
+# info["success"]) or the learned models of rlt/autonomy (issue 21; stage train_autonomy).
+AUTONOMY_SOURCES = ("detector", "learned")
 _ENV_KEYS = {f.name for f in dataclasses.fields(EnvConfig)} - {"image_size", "render"}
 _TELEOP_KEYS = {f.name for f in dataclasses.fields(TeleopConfig)}
 
@@ -125,10 +131,22 @@ class TrainOnlineConfig:
     # by side (`rlt.repro -j 2`) they only add contention.
     learner: str = "sync"
     async_max_lag: int = 250
+    # The paper's complete system without privileged state (issue 21). "learned" handoff: in the
+    # full task the base hands over when the learned HandoffDetector fires at a re-plan, never
+    # from info["critical_phase"] (in evaluation too). "learned" reward: the stored +1 and the end
+    # of a training episode come from the learned SuccessReward, the env no longer ends an episode
+    # on its true success, and the warmup stage's buffer (privileged rewards) is not used: the run
+    # collects its own N_warm steps. Evaluation always scores with info["success"]. Both read
+    # data/autonomy/<task>/{handoff,reward}.pt and refuse a model that failed its check.
+    handoff: str = "detector"
+    reward: str = "detector"
 
     def __post_init__(self):
         if self.learner not in LEARNERS:
             raise ValueError(f"learner must be one of {LEARNERS}, got {self.learner!r}")
+        for k in ("handoff", "reward"):
+            if getattr(self, k) not in AUTONOMY_SOURCES:
+                raise ValueError(f"{k} must be one of {AUTONOMY_SOURCES}, got {getattr(self, k)!r}")
         if self.async_max_lag < 0:
             raise ValueError(f"async_max_lag must be >= 0, got {self.async_max_lag!r}")
         if self.eval_seed_set not in EVAL_SEED_SETS:
@@ -242,7 +260,13 @@ def with_images(env, obs: dict) -> dict:
 @dataclass
 class Rollout:
     """Everything an episode touches; `mode` is "warmup" (VLA reference executed, stored),
-    "train" (actor + interventions, stored) or "eval" (deterministic actor, nothing stored)."""
+    "train" (actor + interventions, stored) or "eval" (deterministic actor, nothing stored).
+
+    `handoff` (a rlt.autonomy HandoffDetector) replaces info["critical_phase"] as the full task's
+    handoff, in every mode; `reward` (a SuccessReward) replaces info["success"] as the stored +1
+    and the end of stored (warmup / train) episodes, with an env that does not end an episode on
+    its true success (EnvConfig.terminate_on_success False). Evaluation ends and scores episodes
+    on info["success"] either way. None: the privileged detectors, as always."""
 
     task: str
     env: Any
@@ -253,10 +277,13 @@ class Rollout:
     agent: RLTAgent
     buffer: ChunkReplayBuffer
     after_chunk: Callable[[], None] = lambda: None  # the learner step (train mode)
+    handoff: Any = None
+    reward: Any = None
 
     def episode(self, seed: int, setting: str, mode: str) -> dict:
         env, frozen, base, buf, rule = self.env, self.frozen, self.base, self.buffer, self.rule
         store, C = mode != "eval", frozen.chunk
+        learned_reward = self.reward is not None and store
         t0 = time.perf_counter()
         obs, info = env.reset(seed=seed, options={"setting": setting})
         base.reset(seed=seed)
@@ -264,14 +291,55 @@ class Rollout:
         rule.reset()
         if hasattr(frozen, "reset"):  # a state encoder with per-episode state (ResNetState's cached chunk)
             frozen.reset()
+        if self.handoff is not None:
+            self.handoff.reset()
+
+        def ended(term: bool) -> bool:
+            # The privileged success ends an episode wherever the learned reward does not decide
+            # (a no-op with an env that terminates on success itself, the default).
+            return term or (bool(info["success"]) and not learned_reward)
+
         steps, term, trunc = 0, False, False
+        # Measurement only (learned handoff): where the privileged detector fired, and where the
+        # learned handoff did; neither decides anything here.
+        detector_step = 0 if info["critical_phase"] else None
+        handoff_step = None
         # Critical-phase handoff: in the full task the base VLA drives until the detector fires.
-        if setting == "full":
+        if setting == "full" and self.handoff is None:
             while not info["critical_phase"] and not (term or trunc):
                 obs, _, term, trunc, info = env.step(base.act(with_images(env, obs) if replans_next(base) else obs))
                 steps += 1
+                term = ended(term)
+        elif setting == "full":
+            # The learned handoff is asked at each base re-plan, where the cameras are rendered for
+            # the VLA anyway, and the RL segment starts at the re-plan where it fires. A learned
+            # reward does not look here: nothing before the handoff is stored.
+            while not (term or trunc):
+                if replans_next(base):
+                    seen = with_images(env, obs)
+                    if self.handoff(seen, env.instruction):
+                        handoff_step = steps
+                        break
+                    action = base.act(seen)
+                else:
+                    action = base.act(obs)
+                obs, _, term, trunc, info = env.step(action)
+                steps += 1
+                term = ended(term)
+                if detector_step is None and info["critical_phase"]:
+                    detector_step = steps
         pre_steps = steps
         human, next_decision = False, 0
+        # The learned reward's measures (train / warmup): its step, and the privileged truth beside it.
+        learned_step, false_success, true_success = None, False, False
+        rendered: tuple[int, dict] | None = None  # (step, obs with cameras): one render per frame
+
+        def seen_now() -> dict:
+            nonlocal rendered
+            if rendered is None or rendered[0] != steps:
+                rendered = (steps, with_images(env, obs))
+            return rendered[1]
+
         while not (term or trunc):
             # Chunk boundary: who drives, the RL state, the VLA reference chunk (Alg. 1 l.6-8).
             # The operator decides every DECISION_STEPS control steps whatever C is (= every
@@ -287,7 +355,7 @@ class Rollout:
             if human and not store:
                 x = ref = None
             else:
-                x, ref = frozen.state_and_reference(with_images(env, obs), base.sample_noise())
+                x, ref = frozen.state_and_reference(seen_now(), base.sample_noise())
                 if not human:
                     chunk = ref if mode == "warmup" else self.agent.act(x, ref, deterministic=mode == "eval")
             for k in range(C):
@@ -298,6 +366,22 @@ class Rollout:
                     a = chunk[k]
                 obs, r, term, trunc, info = env.step(a)
                 steps += 1
+                if learned_reward:
+                    # The learned +1 replaces the env's. It reads only frames the loop renders
+                    # anyway: the stride offsets' x and each chunk's end (the next boundary's x),
+                    # i.e. every `stride`-th step when C is a multiple of stride. A success is
+                    # then seen at most stride - 1 steps late, at no extra render; every step
+                    # would add a render and a VLA pass to every other step.
+                    r = 0.0
+                    true_success = true_success or bool(info["success"])
+                    if not term and (k + 1 == C or buf.needs_x(steps - pre_steps)):
+                        r, done = self.reward(seen_now(), env.instruction)
+                        if done:  # a success ends the episode as terminated, whatever the time limit
+                            term, trunc, learned_step = True, False, steps
+                            false_success = not info["success"]
+                term = ended(term)
+                if self.handoff is not None and detector_step is None and info["critical_phase"]:
+                    detector_step = steps
                 if store:
                     buf.add(x, a, ref, r, intervention=human)
                 if term or trunc:
@@ -311,7 +395,7 @@ class Rollout:
                 # one action-expert pass per stride offset, small beside the learner's updates
                 # (docs/rl.md). The shifted chunk would pair x_t with a plan made C-k steps earlier.
                 if store and k + 1 < C and buf.needs_x(buf.episode_steps):
-                    x, ref = frozen.state_and_reference(with_images(env, obs), base.sample_noise())
+                    x, ref = frozen.state_and_reference(seen_now(), base.sample_noise())
                 else:
                     x = ref = None
             if store and (term or trunc):
@@ -319,30 +403,43 @@ class Rollout:
                 # failure): nothing after x_T is read for value, so no render/VLA call is spent on it.
                 final_x = final_ref = None
                 if trunc:
-                    final_x, final_ref = frozen.state_and_reference(with_images(env, obs), base.sample_noise())
+                    final_x, final_ref = frozen.state_and_reference(seen_now(), base.sample_noise())
                 buf.end_episode(final_x, terminated=term, truncated=trunc, final_reference=final_ref)
             if mode == "train":
                 self.after_chunk()
         dt = env.dt
         intervention_steps = rule.steps_used if mode == "train" else 0
-        return {"setting": setting, "success": bool(info["success"]), "failure": bool(info["failure"]),
-                "steps": steps, "seconds": steps * dt, "critical_steps": steps - pre_steps,
-                "critical_seconds": (steps - pre_steps) * dt,
-                "interventions": rule.num_interventions if mode == "train" else 0,
-                "intervention_steps": intervention_steps,
-                # share of the RL segment the operator drove (the intervention rate over training)
-                "intervention_rate": intervention_steps / max(1, steps - pre_steps),
-                "wall_seconds": time.perf_counter() - t0, "seed": seed}
+        row = {"setting": setting, "success": bool(info["success"]), "failure": bool(info["failure"]),
+               "steps": steps, "seconds": steps * dt, "critical_steps": steps - pre_steps,
+               "critical_seconds": (steps - pre_steps) * dt,
+               "interventions": rule.num_interventions if mode == "train" else 0,
+               "intervention_steps": intervention_steps,
+               # share of the RL segment the operator drove (the intervention rate over training)
+               "intervention_rate": intervention_steps / max(1, steps - pre_steps),
+               "wall_seconds": time.perf_counter() - t0, "seed": seed}
+        if self.handoff is not None:  # the learned handoff's timing against the privileged detector
+            row |= {"handoff_step": handoff_step, "detector_step": detector_step}
+        if learned_reward:
+            # false: the learned +1 came while info["success"] was False (RL is paid for a near miss);
+            # missed: the env succeeded in the RL segment and the learned reward never fired
+            row |= {"learned_success": learned_step is not None, "learned_success_step": learned_step,
+                    "false_success": false_success, "missed_success": true_success and learned_step is None}
+        return row
 
 
 def make_rollout(task: str, vla: VLA, rl_token: RLToken, rlt_cfg: RLTConfig, setting: str,
                  env_overrides: dict, teleop_overrides: dict | None = None,
                  interventions: InterventionConfig | None = None, execute_steps: int = 20,
                  agent: RLTAgent | None = None, buffer: ChunkReplayBuffer | None = None,
-                 state_factory: Callable[[str, int], Any] | None = None) -> Rollout:
+                 state_factory: Callable[[str, int], Any] | None = None, handoff: Any = None,
+                 reward: Any = None) -> Rollout:
     """`state_factory(instruction, chunk)` replaces FrozenVLA as the source of (x, reference)
     (the "w/o RL token" ablation reads ResNet-10 features instead); it must offer the same
-    `state_dim`, `chunk`, `rl_state(obs)` and `state_and_reference(obs, noise)`."""
+    `state_dim`, `chunk`, `rl_state(obs)` and `state_and_reference(obs, noise)`. `handoff` /
+    `reward`: the learned HandoffDetector / SuccessReward (rlt.autonomy; None: the detectors);
+    with a learned reward the env keeps running past a true success, so that the reward ends it."""
+    if reward is not None:
+        env_overrides = {**env_overrides, "terminate_on_success": False}
     env = make_env(task, setting, image_size=vla.config.image_size, render=False, **env_overrides)
     frozen = (state_factory(env.instruction, rlt_cfg.chunk) if state_factory
               else FrozenVLA(vla, rl_token, env.instruction, rlt_cfg.chunk))
@@ -354,7 +451,7 @@ def make_rollout(task: str, vla: VLA, rl_token: RLToken, rlt_cfg: RLTConfig, set
     agent = agent or RLTAgent(rlt_cfg)
     buffer = buffer or ChunkReplayBuffer(rlt_cfg.replay_capacity, rlt_cfg.state_dim, rlt_cfg.action_dim,
                                          rlt_cfg.chunk, rlt_cfg.stride, rlt_cfg.gamma)
-    return Rollout(task, env, frozen, base, teleop, rule, agent, buffer)
+    return Rollout(task, env, frozen, base, teleop, rule, agent, buffer, handoff=handoff, reward=reward)
 
 
 def run_config(cfg: TrainOnlineConfig, rl_token: RLToken, seed: int, task: str = "",
@@ -402,6 +499,9 @@ def params_hash(cfg: TrainOnlineConfig, task: str, seed: int, vla_hash: str | No
     d.pop("tasks"), d.pop("seeds")
     if d["learner"] == "sync":  # the synchronous loop is the one that always was: same hash as before
         d.pop("learner"), d.pop("async_max_lag")
+    for k in ("handoff", "reward"):  # likewise the privileged detectors
+        if d[k] == "detector":
+            d.pop(k)
     blob = {"config": d, "task": task, "seed": seed, "vla": vla_hash, "rl_token": rl_token_hash,
             "warmup": warmup_hash, "format": CHECKPOINT_FORMAT}
     if extra:  # absent for plain RLT runs, so their hashes (and resumable checkpoints) are unchanged
@@ -427,12 +527,15 @@ def train_online(cfg: TrainOnlineConfig, task: str, seed: int, vla: VLA, rl_toke
                  on_checkpoint: Callable[[dict], None] | None = None,
                  stop_after_episodes: int | None = None, log: Callable[[str], None] = print,
                  method: str = "rlt", state_factory: Callable[[str, int], Any] | None = None,
-                 state_dim: int | None = None, extra_hash: dict | None = None) -> dict:
+                 state_dim: int | None = None, extra_hash: dict | None = None, handoff: Any = None,
+                 reward: Any = None) -> dict:
     """Run (or resume) one RLT training run; returns {"rows", "eval_rows", "summary"}.
 
     `method` labels the rows (ablations run this same loop under their variant's name);
     `state_factory`/`state_dim` swap the RL-token state for another encoder (see make_rollout);
-    `extra_hash` enters the params hash.
+    `extra_hash` enters the params hash. `handoff` / `reward`: the learned HandoffDetector /
+    SuccessReward that `cfg.handoff` / `cfg.reward` "learned" need (rlt.runs.run_rlt loads them);
+    their checkpoint hashes and thresholds enter the params hash.
 
     Resume policy: a checkpoint at `checkpoint_path` whose params hash equals this run's is
     resumed (a finished one just returns its rows); one with another hash is *not* resumed: the
@@ -442,6 +545,19 @@ def train_online(cfg: TrainOnlineConfig, task: str, seed: int, vla: VLA, rl_toke
     if cfg.eval_seed_set == "tuning" and seed not in TUNING_RUN_SEEDS:
         raise ValueError(f"train_online.eval_seed_set: tuning needs a run seed in {TUNING_RUN_SEEDS.start}-"
                          f"{TUNING_RUN_SEEDS.stop - 1} (the tuning range), got {seed}")
+    for key, model in (("handoff", handoff), ("reward", reward)):
+        if getattr(cfg, key) == "learned" and model is None:
+            raise ValueError(f"train_online.{key}: learned needs the learned model "
+                             f"(rlt.runs.run_rlt loads data/autonomy/<task>/{key}.pt)")
+        if getattr(cfg, key) == "detector" and model is not None:
+            raise ValueError(f"train_online.{key}: detector, but a learned {key} model was given")
+    if reward is not None and warmup is not None:
+        raise ValueError("train_online.reward: learned stores only the learned reward's +1, but the warmup "
+                         "stage's buffer holds the privileged detector's rewards: pass no warmup buffer "
+                         "(the run collects its own N_warm steps)")
+    if handoff is not None or reward is not None:
+        extra_hash = {**(extra_hash or {}), "autonomy": {k: _autonomy_hash(v) for k, v in
+                                                         (("handoff", handoff), ("reward", reward)) if v is not None}}
     torch.set_num_threads(cfg.threads)
     rcfg = run_config(cfg, rl_token, seed, task, state_dim)
     vla_h, tok_h = getattr(vla, "checkpoint_hash", None), getattr(rl_token, "checkpoint_hash", None)
@@ -454,7 +570,8 @@ def train_online(cfg: TrainOnlineConfig, task: str, seed: int, vla: VLA, rl_toke
     ckpt_path = Path(checkpoint_path)
 
     ro = make_rollout(task, vla, rl_token, rcfg, "critical", cfg.env, cfg.teleop, cfg.interventions,
-                      cfg.approach_execute_steps or cfg.execute_steps, state_factory=state_factory)
+                      cfg.approach_execute_steps or cfg.execute_steps, state_factory=state_factory,
+                      handoff=handoff, reward=reward)
     agent, buf = ro.agent, ro.buffer
     rng = np.random.default_rng(seed)  # batch sampling
     s = {"episode": 0, "warmup_episode": 0, "learning": None, "robot_steps": 0, "data_steps": 0,
@@ -547,6 +664,12 @@ def train_online(cfg: TrainOnlineConfig, task: str, seed: int, vla: VLA, rl_toke
         return result() | {"learner": {**learner.stats, "waited_seconds": learner.waited,
                                        "catch_up_seconds": learner.caught_up}}
     return result()
+
+
+def _autonomy_hash(part) -> dict:
+    """What a learned handoff / reward's decisions depend on: its head's checkpoint hash and thresholds."""
+    return {"model": getattr(part.model, "checkpoint_hash", None), "threshold": part.threshold,
+            "consecutive": getattr(part, "consecutive", None)}
 
 
 def _buffer_states(buf: ChunkReplayBuffer) -> np.ndarray:
@@ -655,4 +778,8 @@ def summarize_run(result: dict) -> dict:
         # also counts the warmup stage's data, and wall_seconds the evaluation rounds.
         if len(t) and t["wall_seconds"].sum() > 0:
             out["robot_seconds_per_wall_second"] = float(t["seconds"].sum() / t["wall_seconds"].sum())
+        if len(t) and "false_success" in t:  # the learned reward's errors while RL trained on it
+            out["train_learned_successes"] = int(t["learned_success"].sum())
+            out["train_false_successes"] = int(t["false_success"].sum())
+            out["train_missed_successes"] = int(t["missed_success"].sum())
     return out
