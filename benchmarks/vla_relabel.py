@@ -48,17 +48,17 @@ from rlt.vla.perception import PerceptionConfig, goal_errors, inside_clip, rende
 from rlt.vla.train import TrainConfig, pretrain
 from vla_single_task import emit, episode_ends, pair, saved_views  # benchmarks/ is on the path when run as a script
 
-def source_grasp_views(src: Path, task: str, n: int, image_size: int) -> dict:
-    """`n` grasp views of stream 0 (`render_grasp_views`): the ones vla_single_task kept in `src`
-    when it rendered the same (views.json), else rendered here."""
+def source_grasp_views(src: Path, task: str, n: int, image_size: int, max_yaw: float = 0.0) -> dict:
+    """`n` grasp views of stream 0 (`render_grasp_views`, the hand turned by up to `max_yaw`): the
+    ones vla_single_task kept in `src` when it rendered the same (views.json), else rendered here."""
     saved = saved_views(src)
     if saved is not None:
         spec, views = saved
         same = {"task": task, "image_size": image_size, "grasp_views": n, "seed": 0,
-                "grasp_offset": PerceptionConfig.grasp_offset}
-        if all(spec.get(k) == v for k, v in same.items()):
+                "grasp_offset": PerceptionConfig.grasp_offset, "grasp_yaw": max_yaw}
+        if all(spec.get(k, 0.0 if k == "grasp_yaw" else None) == v for k, v in same.items()):
             return views[-1]  # collect_views puts a task's grasp views last
-    return render_grasp_views(task, n, image_size, seed=0)
+    return render_grasp_views(task, n, image_size, seed=0, max_yaw=max_yaw)
 
 
 def goal_error(vla, views: dict) -> dict:
@@ -110,13 +110,16 @@ def learner_views(root: Path, instruction: str) -> dict:
               help="Grasp views (rlt.vla.perception.render_grasp_views) kept in the fine-tune's goal loss; 0 = none.")
 @click.option("--keep-batch", default=16, show_default=True, type=click.IntRange(min=1),
               help="With --keep-grasp or --keep-source: views per fine-tune step.")
+@click.option("--grasp-yaw", default=0.0, show_default=True, type=click.FloatRange(0.0, 0.8),
+              help="With --keep-grasp: turn the hand by up to this (rad) in those views (PerceptionConfig.grasp_yaw); "
+                   "with --keep-source too, they are added to the source's views.")
 @click.option("--keep-source", is_flag=True,
               help="Keep every view the source kept in its training (its views.pkl) in the fine-tune's goal loss.")
 @click.option("--train-seed", default=0, show_default=True, help="Seeds the fine-tune (data order, noise, views).")
 @click.option("--threads", default=1, show_default=True)
 @click.option("--workers", default=1, show_default=True, help="Processes for the rollouts and evaluation.")
 def main(src, out, variant, mode, episodes, takeovers, operator_share, approach_execute_steps, execute_steps, steps, lr,
-         eval_counts, seed_set, keep_grasp, keep_batch, keep_source, train_seed, threads, workers):
+         eval_counts, seed_set, keep_grasp, keep_batch, grasp_yaw, keep_source, train_seed, threads, workers):
     src, out = Path(src), Path(out)
     critical, full = pair(episodes, "--episodes")
     n_crit, n_full = pair(eval_counts, "--eval")
@@ -133,8 +136,12 @@ def main(src, out, variant, mode, episodes, takeovers, operator_share, approach_
     if (keep_grasp or keep_source) and not train.goal_weight > 0:
         raise click.BadParameter(f"{src} was trained without the goal loss (goal_weight 0): nothing to keep",
                                  param_hint="--keep-grasp / --keep-source")
-    if keep_grasp and keep_source:
-        raise click.BadParameter("keep the source's views or N grasp views, not both", param_hint="--keep-source")
+    if keep_grasp and keep_source and not grasp_yaw:
+        raise click.BadParameter("the source's views hold its grasp views already: keep them or N grasp views, "
+                                 "or add N turned ones (--grasp-yaw)", param_hint="--keep-source")
+    if grasp_yaw and not keep_grasp:
+        raise click.BadParameter("--grasp-yaw turns the hand in the --keep-grasp views: give --keep-grasp N",
+                                 param_hint="--grasp-yaw")
     source_views = saved_views(src) if keep_source else None
     if keep_source and source_views is None:
         raise click.BadParameter(f"{src} kept no views (no views.pkl / views.json)", param_hint="--keep-source")
@@ -166,17 +173,18 @@ def main(src, out, variant, mode, episodes, takeovers, operator_share, approach_
         subs = ("demos", "corpus") if sum(args["corpus"]) else ("demos",)  # the source's own training data
         data = [ep for sub in subs for ep in load_training_episodes(src / sub / task)] + relabelled
         keep = None
-        if keep_grasp:  # the hand moved off the plug at the grasp: the offset the demos never vary
-            views = source_grasp_views(src, task, keep_grasp, vla.config.image_size)
-            keep = view_batches(vla, [views], keep_batch, seed=train_seed)
-        elif keep_source:  # what the source's own training kept: the fine-tune does not wash it out
-            keep = view_batches(vla, source_views[1], keep_batch, seed=train_seed)
+        kept = source_views[1] if keep_source else []  # what the source's own training kept
+        if keep_grasp:  # the hand moved (and turned) off the plug at the grasp: what the demos never vary
+            kept = kept + [source_grasp_views(src, task, keep_grasp, vla.config.image_size, grasp_yaw)]
+        if kept:  # the fine-tune does not wash the reading out
+            keep = view_batches(vla, kept, keep_batch, seed=train_seed)
         history = pretrain(vla, ChunkDataset(data, chunk_size=vla.config.chunk_size), train, fit_normalization=False,
                            goal_batches=keep)
         run_dir.mkdir(exist_ok=True)
         save_vla(vla, run_dir / "vla.pt", meta={"stage": "vla_relabel", "variant": variant, "src": str(src)})
         (run_dir / "train.json").write_text(json.dumps(
-            {"episodes": len(data), "relabelled": len(relabelled), "keep_grasp": keep_grasp, "keep_source": keep_source,
+            {"episodes": len(data), "relabelled": len(relabelled), "keep_grasp": keep_grasp, "grasp_yaw": grasp_yaw,
+             "keep_source": keep_source,
              "keep_batch": keep_batch,
              "train_seed": train_seed,
              "steps": steps, "lr": lr, "loss_final": history["loss"][-1],
@@ -189,7 +197,8 @@ def main(src, out, variant, mode, episodes, takeovers, operator_share, approach_
                             seed_set=seed_set, approach_execute_steps=approach_execute_steps)
         result = {"task": task, "src": str(src), "variant": variant, "mode": mode, "seeds": [critical, full],
                   "takeovers": takeovers, "operator_share": operator_share, "steps": steps, "lr": lr, "setting": setting,
-                  "keep_grasp": keep_grasp, "keep_source": keep_source, "keep_batch": keep_batch, "train_seed": train_seed,
+                  "keep_grasp": keep_grasp, "grasp_yaw": grasp_yaw, "keep_source": keep_source, "keep_batch": keep_batch,
+                  "train_seed": train_seed,
                   "seed_set": seed_set, "execute_steps": execute_steps, "approach_execute_steps": approach_execute_steps,
                   **episode_ends(rows), "cpu": torch.backends.cpu.get_cpu_capability(), **timings,
                   "eval_s": round(time.perf_counter() - t2, 1)}

@@ -11,7 +11,7 @@ import torch
 from rlt.data.collect import episode_seeds
 from rlt.vla.model import VLA, VLAConfig
 from rlt.envs.registry import make_env
-from rlt.vla.perception import (GRASP_HEIGHTS, MOUTH_HEIGHTS, MOUTH_TASKS, NEAR, OPENINGS, PerceptionConfig, collect_views, goal_errors, goal_reading,
+from rlt.vla.perception import (GRASP_HEIGHTS, MOUTH_HEIGHTS, MOUTH_TASKS, NEAR, OPENINGS, RIGHT_RZ, PerceptionConfig, collect_views, goal_errors, goal_reading,
                                 grasp_views, load_perception, mouth_views, move_opening, render_grasp_views, render_mouth_views,
                                 render_views, run_perception, train_perception, view_batches)
 from rlt.vla.recipes import PretrainConfig
@@ -75,6 +75,24 @@ def test_grasp_views_move_the_hand_or_the_part_off_the_grasp_and_the_label_follo
     with pytest.raises(RuntimeError, match="only 0"):
         grasp_views(env, [], 1)
     env.close()
+
+
+def test_turned_grasp_views_label_the_yaw_the_grasp_must_correct():
+    """grasp_yaw: the hand over the part is also turned about the vertical; the operator's goal then
+    turns it back (its rz label follows the turn), the sideways goal stays the unturned view's (the
+    hand turns about its origin, over the grasp), and views without a turn are unchanged."""
+    env = make_env("ethernet", "full", image_size=32, render=False)
+    seeds = [(s, s) for s in range(5_000_001, 5_000_010)]
+    plain = grasp_views(env, seeds, 3)
+    turned = grasp_views(env, seeds, 3, max_yaw=0.5)
+    env.close()
+    rz = turned["goal"][:, RIGHT_RZ] - plain["goal"][:, RIGHT_RZ]
+    assert np.abs(rz).max() > np.radians(3) and np.abs(rz).max() <= 0.5 + 1e-6, rz
+    assert not np.array_equal(turned["images"], plain["images"])
+    np.testing.assert_array_equal(render_grasp_views("ethernet", 2, 32)["goal"],
+                                  render_grasp_views("ethernet", 2, 32, max_yaw=0.0)["goal"])
+    with pytest.raises(ValueError, match="grasp_yaw"):
+        PerceptionConfig(grasp_yaw=1.0)
 
 
 @pytest.mark.parametrize("task", MOUTH_TASKS)

@@ -497,6 +497,16 @@ class BimanualEnv(gym.Env):
         self.shift_body(f"{side}_hand", offset)
         self._target_pos[scene.HAND_SIDES.index(side), : len(offset)] += np.asarray(offset, dtype=float)
 
+    def turn_hand(self, side: str, yaw: float) -> None:
+        """Turn a hand by `yaw` (rad) about the world's vertical through its origin, its drive
+        target with it (a view of the hand turned off the part it is over; `shift_hand`); call
+        mujoco.mj_forward before reading or rendering."""
+        turn = axis_angle_to_quat(np.array([0.0, 0.0, yaw]))
+        adr = self.model.jnt_qposadr[self.model.body_jntadr[self.model.body(f"{side}_hand").id]]
+        self.data.qpos[adr + 3 : adr + 7] = quat_mul(turn, self.data.qpos[adr + 3 : adr + 7])
+        i = scene.HAND_SIDES.index(side)
+        self._target_quat[i] = quat_mul(turn, self._target_quat[i])
+
     def set_free_body_pose(self, body: str, pos, quat=(1.0, 0.0, 0.0, 0.0)) -> None:
         bid = self.model.body(body).id
         jid = self.model.body_jntadr[bid]

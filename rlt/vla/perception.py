@@ -70,6 +70,11 @@ class PerceptionConfig:
     rollout_share: float = 0.5  # the share of views taken along the approach when rollout_steps > 0
     grasp_views: int = 0  # views per task just before a grasp, the hand moved sideways off the part
     grasp_offset: float = 0.015  # m: the largest sideways move of the hand in grasp views, along x and y
+    # rad: the largest turn of the hand about the vertical in grasp views (0: not turned). Over the
+    # part the operator's hand is already turned to it, so without a turn no view labels the yaw a
+    # grasp must correct: a full-task VLA closed its jaws 13 deg off the plug's sides (median; the
+    # operator 0.3) and missed the squaring limit in 1 of 20 (docs/findings.md, 2026-12-24).
+    grasp_yaw: float = 0.0
     # views per step of the VLA's own training that keep the goal loss on these views while it
     # learns to act (`rlt.vla.train.pretrain(goal_batches=)`): the demos' goal labels hardly vary
     # where only these views do (at the grasp), so the action training can forget the reading.
@@ -105,6 +110,8 @@ class PerceptionConfig:
             raise ValueError(f"PerceptionConfig.mouth_yaw must be in [0, 0.3] rad, got {self.mouth_yaw!r}")
         if not 0.0 < self.grasp_offset <= 0.05:
             raise ValueError(f"PerceptionConfig.grasp_offset must be in (0, 0.05] m, got {self.grasp_offset!r}")
+        if not 0.0 <= self.grasp_yaw <= 0.8:
+            raise ValueError(f"PerceptionConfig.grasp_yaw must be in [0, 0.8] rad, got {self.grasp_yaw!r}")
         if not 0.0 <= self.rollout_share <= 1.0:
             raise ValueError(f"PerceptionConfig.rollout_share must be in [0, 1], got {self.rollout_share!r}")
         if not (isinstance(self.batch_size, int) and self.batch_size > 0):
@@ -201,12 +208,13 @@ def views_after(env, seeds, n: int, place, what: str) -> dict[str, Any]:
 
 
 def grasp_views(env, seeds, n: int, max_offset: float = PerceptionConfig.grasp_offset,
-                move: str = "hand") -> dict[str, Any]:
+                move: str = "hand", max_yaw: float = PerceptionConfig.grasp_yaw) -> dict[str, Any]:
     """`n` views of `env` (full-task setting) just before a grasp (`views_after`): the operator
     drives until its hand is over a graspable part and a height drawn in GRASP_HEIGHTS above it,
     then the hand and its drive target (`move` "hand": the part stays on its stand, so only the
     hand-part relation says where it is) or the part ("part") are moved sideways by up to
-    `max_offset` along x and y, and the operator's goal offsets there are the label."""
+    `max_offset` along x and y, with `move` "hand" also turned by up to `max_yaw` about the
+    vertical, and the operator's goal offsets there are the label."""
     if move not in ("hand", "part"):
         raise ValueError(f"move must be 'hand' or 'part', got {move!r}")
 
@@ -217,6 +225,8 @@ def grasp_views(env, seeds, n: int, max_offset: float = PerceptionConfig.grasp_o
         shift = rng.uniform(-max_offset, max_offset, 2)
         if move == "hand":
             env.shift_hand(part.side, shift)
+            if max_yaw > 0:  # drawn only then: the views without a turn stay what they were
+                env.turn_hand(part.side, rng.uniform(-max_yaw, max_yaw))
         else:
             env.shift_body(part.body, shift)
         return True
@@ -225,14 +235,16 @@ def grasp_views(env, seeds, n: int, max_offset: float = PerceptionConfig.grasp_o
 
 
 def render_grasp_views(task: str, n: int, image_size: int, seed: int = 0,
-                       max_offset: float = PerceptionConfig.grasp_offset) -> dict[str, Any]:
+                       max_offset: float = PerceptionConfig.grasp_offset,
+                       max_yaw: float = PerceptionConfig.grasp_yaw) -> dict[str, Any]:
     """`n` grasp views of `task` (`grasp_views`, the hand moved) on the "grasp_views" seed stream.
     Deterministic given the arguments."""
     if task not in TASKS:
         raise ValueError(f"unknown task {task!r}; known: {sorted(TASKS)}")
     env = make_env(task, "full", image_size=image_size, render=False)
     try:  # the operator gets over the part in nearly every episode: 2n + 10 seeds leave a margin
-        return grasp_views(env, episode_seeds(seed, task, "full", "grasp_views", 2 * n + 10), n, max_offset)
+        return grasp_views(env, episode_seeds(seed, task, "full", "grasp_views", 2 * n + 10), n, max_offset,
+                           max_yaw=max_yaw)
     finally:
         env.close()
 
@@ -308,8 +320,8 @@ def collect_views(tasks, cfg: PerceptionConfig, image_size: int, workers: int = 
     jobs = [partial(render_views, task, setting, n, image_size, cfg.seed, cfg.rollout_steps, cfg.rollout_share)
             for task in tasks for setting, n in (("critical", cfg.resets_critical), ("full", cfg.resets_full)) if n > 0]
     if cfg.grasp_views:
-        jobs += [partial(render_grasp_views, task, cfg.grasp_views, image_size, cfg.seed, cfg.grasp_offset)
-                 for task in tasks]
+        jobs += [partial(render_grasp_views, task, cfg.grasp_views, image_size, cfg.seed, cfg.grasp_offset,
+                         cfg.grasp_yaw) for task in tasks]
     if cfg.mouth_views:  # the tasks with an opening (MOUTH_TASKS); the others have no mouth views
         jobs += [partial(render_mouth_views, task, cfg.mouth_views, image_size, cfg.seed, cfg.mouth_offset, cfg.mouth_yaw)
                  for task in tasks if task in MOUTH_TASKS]
@@ -465,8 +477,8 @@ def run_perception(cfg: PerceptionConfig, model, tasks, out_path, held_out: int 
     tests = {task: render_views(task, "critical", held_out, model.image_size, cfg.seed + 1, cfg.rollout_steps,
                                 cfg.rollout_share) for task in tasks}
     if cfg.grasp_views:  # and as many grasp views, where the hand is off the part
-        tests.update({f"{task}/grasp": render_grasp_views(task, held_out, model.image_size, cfg.seed + 1, cfg.grasp_offset)
-                      for task in tasks})
+        tests.update({f"{task}/grasp": render_grasp_views(task, held_out, model.image_size, cfg.seed + 1,
+                                                          cfg.grasp_offset, cfg.grasp_yaw) for task in tasks})
     if cfg.mouth_views:  # and mouth views, the opening moved off the plug
         tests.update({f"{task}/mouth": render_mouth_views(task, held_out, model.image_size, cfg.seed + 1, cfg.mouth_offset,
                                                           cfg.mouth_yaw) for task in tasks})
