@@ -261,11 +261,12 @@ def test_goal_reading_reports_error_and_correlation_per_band(tmp_path):
     save_vla(vla, tmp_path / "v.pt")
     out = tmp_path / "r.jsonl"
     result = CliRunner().invoke(load_benchmark("goal_reading").main,
-                                ["--vla", str(tmp_path / "v.pt"), "--grasp-views", "3", "--resets", "4", "--mouth", "4",
+                                ["--vla", str(tmp_path / "v.pt"), "--grasp-views", "3", "--grasp-yaw", "0.5", "--resets", "4", "--mouth", "4",
                                  "--out", str(out)])
     assert result.exit_code == 0, result.output
     row = json.loads(out.read_text())
     assert row["grasp_views"]["0-50 mm"]["views"] == 3
+    assert row["grasp_views_rz"]["views"] == 3 and row["grasp_views_rz"]["label_rz_spread_deg"] > 1
     assert row["critical_resets"]["views"] == 4 and {"x_mm", "y_mm", "rz_deg"} <= set(row["critical_resets"])
     # (3 of the first 4 mouth views are labelled within 20 mm of the goal: the band needs 3)
     assert row["mouth_views"]["views"] == 4 and {"rz_deg", "0-20 mm"} <= set(row["mouth_views"])
