@@ -52,7 +52,7 @@ def test_single_task_then_a_fine_tune_that_keeps_grasp_views(tmp_path):
     assert row["keep_source"] and row["execute_steps"] == 5 and row["approach_execute_steps"] == 2
     bad = CliRunner().invoke(relabel.main, ["--src", str(src), "--out", str(tmp_path / "x"), "--variant", "control",
                                             "--keep-source", "--keep-grasp", "2"])
-    assert bad.exit_code != 0 and "not both" in bad.output and not (tmp_path / "x").exists()
+    assert bad.exit_code != 0 and "--grasp-yaw" in bad.output and not (tmp_path / "x").exists()
     # a source trained without the goal loss has no goal head to keep reading with
     plain = tmp_path / "plain"
     result = CliRunner().invoke(single.main, ["--task", "ethernet", "--out", str(plain), "--demos", "2,0", "--corpus", "0,0",
