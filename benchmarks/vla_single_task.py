@@ -3,7 +3,7 @@
     python benchmarks/vla_single_task.py --task ethernet --out /tmp/vla_eth [--demos 40,10]
         [--corpus 200,0] [--corpus-stride 2] [--steps 5000] [--lr 1e-3] [--flow-samples 4] [--rotation-weight 1]
         [--goal-weight 0] [--perception-steps 0] [--perception-resets 6000,0] [--perception-rollout 0] [--perception-rollout-share 0.5]
-        [--perception-grasp 0] [--perception-mouth 0] [--perception-keep 0] [--perception PATH] [--train-seed 0]
+        [--perception-grasp 0] [--perception-grasp-yaw 0] [--perception-mouth 0] [--perception-keep 0] [--perception PATH] [--train-seed 0]
         [--episodes 20] [--full-episodes 0] [--approach-execute-steps 10] [--seed-set report]
         [--model patch_size=2 ...] [--noise-scales 1,0] [--threads 1] [--workers 1]
 
@@ -22,7 +22,8 @@ first pretrains the backbone and goal head on reset views (`rlt.vla.perception`;
 made elsewhere (so two recipes can share one). The views render on `--workers` processes and stay in
 `--out`/views.pkl (their options in views.json, checked against these before any work), so a second
 recipe can share them (symlink both files into its `--out`). `--perception-grasp N` adds N grasp views (the hand
-moved sideways off the plug just before the grasp, `PerceptionConfig.grasp_views`), `--perception-mouth N`
+moved sideways off the plug just before the grasp, `PerceptionConfig.grasp_views`; turned by up to
+`--perception-grasp-yaw` rad, `grasp_yaw`), `--perception-mouth N`
 N mouth views (the port moved off the plug just above it, `PerceptionConfig.mouth_views`), `--perception-keep K`
 keeps K of the views in every step of the VLA's goal loss (`PerceptionConfig.keep_batch`; with
 `--perception PATH` the views described by the other `--perception-*` options are rendered for it). A second
@@ -58,7 +59,10 @@ VIEW_FIELDS = ("resets_critical", "resets_full", "rollout_steps", "rollout_share
 
 
 def views_spec(task: str, perception: PerceptionConfig, image_size: int) -> dict:
-    return {"task": task, "image_size": image_size, **{k: getattr(perception, k) for k in VIEW_FIELDS}}
+    """The options the views depend on (views.json). `grasp_yaw` only where the grasp views turn the
+    hand: the views without a turn, and so their earlier views.json, are what they were."""
+    spec = {"task": task, "image_size": image_size, **{k: getattr(perception, k) for k in VIEW_FIELDS}}
+    return spec | ({"grasp_yaw": perception.grasp_yaw} if perception.grasp_yaw else {})
 
 
 def temperatures(text: str) -> list[float]:
@@ -146,6 +150,8 @@ def pair(value: str, name: str) -> tuple[int, int]:
               help="The share of perception views taken along the approach (PerceptionConfig.rollout_share).")
 @click.option("--perception-grasp", default=0, show_default=True, type=click.IntRange(min=0),
               help="Grasp views, the hand moved off the part (PerceptionConfig.grasp_views).")
+@click.option("--perception-grasp-yaw", default=0.0, show_default=True, type=click.FloatRange(0.0, 0.8),
+              help="Turn the hand in the grasp views by up to this (rad; PerceptionConfig.grasp_yaw).")
 @click.option("--perception-mouth", default=0, show_default=True, type=click.IntRange(min=0),
               help="Mouth views, the port moved off the plug just above it (PerceptionConfig.mouth_views).")
 @click.option("--perception-keep", default=0, show_default=True, type=click.IntRange(min=0),
@@ -170,7 +176,7 @@ def pair(value: str, name: str) -> tuple[int, int]:
 @click.option("--threads", default=1, show_default=True, help="Torch threads for training.")
 @click.option("--workers", default=1, show_default=True, help="Processes for recording and evaluation.")
 def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, train_seed, flow_samples, rotation_weight, goal_weight, perception_steps, perception_resets,
-         perception_rollout, perception_rollout_share, perception_grasp, perception_mouth, perception_keep, perception_path, model_specs, episodes, full_episodes,
+         perception_rollout, perception_rollout_share, perception_grasp, perception_grasp_yaw, perception_mouth, perception_keep, perception_path, model_specs, episodes, full_episodes,
          approach_execute_steps, execute_steps, seed_set, noise_scales, ema_decay, threads, workers):
     demos, corpus = pair(demos, "--demos"), pair(corpus, "--corpus")
     perception_resets = pair(perception_resets, "--perception-resets")
@@ -187,7 +193,7 @@ def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, train_s
         perception = PerceptionConfig(steps=perception_steps, resets_critical=perception_resets[0],
                                       resets_full=perception_resets[1], rollout_steps=perception_rollout,
                                       rollout_share=perception_rollout_share, grasp_views=perception_grasp,
-                                      mouth_views=perception_mouth)
+                                      grasp_yaw=perception_grasp_yaw, mouth_views=perception_mouth)
         # the perception stage itself runs apart (its checkpoint is reused); the training keeps the views
         keep = PerceptionConfig(**{**perception.__dict__, "steps": 0, "keep_batch": perception_keep})
         cfg = PretrainConfig(tasks=(task,), use_corpus=use_corpus, model=VLAConfig.from_dict(model), threads=threads,
@@ -242,7 +248,8 @@ def main(task, out, demos, corpus, corpus_stride, image_size, steps, lr, train_s
                           "perception": str(perception_path) if perception_path else None,
                           "perception_steps": perception_steps, "perception_resets": perception_resets,
                           "perception_rollout": perception_rollout, "perception_rollout_share": perception_rollout_share,
-                          "perception_grasp": perception_grasp, "perception_mouth": perception_mouth,
+                          "perception_grasp": perception_grasp, "perception_grasp_yaw": perception_grasp_yaw,
+                          "perception_mouth": perception_mouth,
                           "perception_keep": perception_keep, "ema_decay": ema_decay}
         (out / "train.json").write_text(json.dumps(report, indent=1))
     weights = ["vla.pt"] + (["vla_raw.pt"] if (out / "vla_raw.pt").exists() else [])

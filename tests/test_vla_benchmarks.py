@@ -81,6 +81,17 @@ def test_single_task_then_a_fine_tune_that_keeps_grasp_views(tmp_path):
     assert bad.exit_code != 0 and "kept no views" in bad.output
 
 
+def test_views_spec_names_the_grasp_turn_only_where_there_is_one():
+    """A views.json written before grasp_yaw existed still matches views without a turn; turned
+    views are another spec (so they are never mistaken for the unturned ones)."""
+    from rlt.vla.perception import PerceptionConfig
+
+    single = load_benchmark("vla_single_task")
+    plain = single.views_spec("ethernet", PerceptionConfig(grasp_views=3), 64)
+    assert "grasp_yaw" not in plain
+    assert single.views_spec("ethernet", PerceptionConfig(grasp_views=3, grasp_yaw=0.5), 64) == {**plain, "grasp_yaw": 0.5}
+
+
 def test_arrival_reads_the_goal_head_against_the_operator(tmp_path, monkeypatch):
     """vla_arrival --reading: at the arrival step the goal head's reading minus a fresh operator's
     goal offsets; a head that predicts exactly those offsets reads 0 mm off."""
