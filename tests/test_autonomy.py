@@ -111,6 +111,13 @@ def test_an_always_success_reward_fails_the_precision_check(world):
     p = float(world.reward.prob(obs_to_batch(obs, world.env.instruction))[0])  # the learned head, one live frame
     assert SuccessReward(world.reward, p * 0.999)(obs, world.env.instruction) == (1.0, True)
     assert SuccessReward(world.reward, p + (1 - p) * 0.001)(obs, world.env.instruction) == (0.0, False)
+    # from embeddings computed elsewhere (the RL rollout's FrozenVLA.embed): the same probability and decision
+    batch = obs_to_batch(obs, world.env.instruction)
+    with torch.no_grad():
+        z = world.vla.embed(batch)
+    np.testing.assert_allclose(world.reward.prob_embedding(z, batch), [p], atol=1e-6)
+    assert SuccessReward(world.reward, p * 0.999).from_embedding(batch, z) == (1.0, True)
+    assert SuccessReward(world.reward, p + (1 - p) * 0.001).from_embedding(batch, z) == (0.0, False)
     # the cached per-episode path gives what the per-frame path gives
     ep = world.held[0]
     np.testing.assert_allclose(episode_probs(world.reward, ep), world.reward.prob(ep.batch(slice(None))), atol=1e-6)

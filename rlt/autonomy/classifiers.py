@@ -167,7 +167,13 @@ class FrameModel(Protocol):
 @torch.no_grad()
 def frame_features(vla: VLA, batch: Mapping[str, Any]) -> torch.Tensor:
     """(B, d_model + proprio_dim): mean of z over image and proprio tokens, and normalized proprio."""
-    z = vla.embed(batch)
+    return embedding_features(vla, vla.embed(batch), batch)
+
+
+@torch.no_grad()
+def embedding_features(vla: VLA, z: torch.Tensor, batch: Mapping[str, Any]) -> torch.Tensor:
+    """frame_features from `batch`'s embeddings z = vla.embed(batch), for a caller that has them
+    already (the RL rollout computes them for the RL token)."""
     keep = vla.token_indices(drop_language=True).to(z.device)
     proprio = torch.as_tensor(batch["proprio"], dtype=torch.float32, device=vla.device)
     return torch.cat([z[:, keep].mean(1), (proprio - vla.proprio_mean) / vla.proprio_std], dim=1).float().cpu()
@@ -239,6 +245,10 @@ class FrameClassifier:
 
     def prob(self, batch: Mapping[str, Any]) -> np.ndarray:
         return self.prob_features(frame_features(self.vla, batch))
+
+    def prob_embedding(self, z: torch.Tensor, batch: Mapping[str, Any]) -> np.ndarray:
+        """`prob` from `batch`'s embeddings z = self.vla.embed(batch), computed elsewhere."""
+        return self.prob_features(embedding_features(self.vla, z, batch))
 
 
 def episode_probs(model: FrameModel, ep: LabeledEpisode, batch_size: int = 64) -> np.ndarray:

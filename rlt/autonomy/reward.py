@@ -69,7 +69,15 @@ class SuccessReward:
         self.model, self.threshold = model, threshold
 
     def __call__(self, obs: Mapping[str, np.ndarray], instruction: str) -> tuple[float, bool]:
-        p = float(np.asarray(self.model.prob(obs_to_batch(obs, instruction))).reshape(-1)[0])
+        return self._decide(self.model.prob(obs_to_batch(obs, instruction)))
+
+    def from_embedding(self, batch: Mapping[str, Any], z) -> tuple[float, bool]:
+        """The same decision from `batch`'s embeddings z = model.vla.embed(batch), computed elsewhere
+        (a learned FrameClassifier only)."""
+        return self._decide(self.model.prob_embedding(z, batch))
+
+    def _decide(self, prob) -> tuple[float, bool]:
+        p = float(np.asarray(prob).reshape(-1)[0])
         return (1.0, True) if p > self.threshold else (0.0, False)
 
 

@@ -216,6 +216,16 @@ class FrozenVLA:
         self.vla, self.rl_token = vla.eval(), rl_token.eval()
         self.instruction, self.chunk = instruction, chunk
         self.state_dim = rl_token.config.token_dim + PROPRIO_DIM
+        self._last: tuple[dict, dict, torch.Tensor] | None = None  # (obs, batch, z) of the last embed
+
+    @torch.no_grad()
+    def embed(self, obs) -> tuple[dict, torch.Tensor]:
+        """(batch, z = vla.embed(batch)) of `obs`, the backbone run once per observation object: a
+        learned reward reads the very frame the RL token reads next (Rollout)."""
+        if self._last is None or self._last[0] is not obs:
+            batch = obs_to_batch(obs, self.instruction)
+            self._last = (obs, batch, self.vla.embed(batch))
+        return self._last[1], self._last[2]
 
     def _x(self, batch, z) -> np.ndarray:
         z_rl = self.rl_token(rl_token_inputs(self.vla, z, self.rl_token.config))[0]
@@ -224,16 +234,14 @@ class FrozenVLA:
 
     @torch.no_grad()
     def rl_state(self, obs) -> np.ndarray:
-        batch = obs_to_batch(obs, self.instruction)
-        return self._x(batch, self.vla.embed(batch))
+        return self._x(*self.embed(obs))
 
     @torch.no_grad()
     def state_and_reference(self, obs, noise: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
         """(x, reference chunk (C, action_dim)). One backbone pass feeds both the RL token and the
         action expert: the same computation as VLA.sample_chunk(batch, noise)[0, :C] (tested)."""
         vla = self.vla
-        batch = obs_to_batch(obs, self.instruction)
-        z = vla.embed(batch)
+        batch, z = self.embed(obs)
         n = vla.config.num_flow_steps
         memory = vla.memory(z, vla._valid(batch))
         a = noise.to(vla.device, torch.float32)
@@ -375,7 +383,7 @@ class Rollout:
                     r = 0.0
                     true_success = true_success or bool(info["success"])
                     if not term and (k + 1 == C or buf.needs_x(steps - pre_steps)):
-                        r, done = self.reward(seen_now(), env.instruction)
+                        r, done = self._learned_reward(seen_now(), env.instruction)
                         if done:  # a success ends the episode as terminated, whatever the time limit
                             term, trunc, learned_step = True, False, steps
                             false_success = not info["success"]
@@ -425,6 +433,15 @@ class Rollout:
             row |= {"learned_success": learned_step is not None, "learned_success_step": learned_step,
                     "false_success": false_success, "missed_success": true_success and learned_step is None}
         return row
+
+
+    def _learned_reward(self, seen: dict, instruction: str) -> tuple[float, bool]:
+        # The frame's embeddings are the ones the RL token reads at this step (FrozenVLA.embed keeps
+        # them): one backbone pass for both when the reward reads the same VLA.
+        model = getattr(self.reward, "model", None)
+        if hasattr(self.frozen, "embed") and getattr(model, "vla", None) is self.frozen.vla:
+            return self.reward.from_embedding(*self.frozen.embed(seen))
+        return self.reward(seen, instruction)
 
 
 def make_rollout(task: str, vla: VLA, rl_token: RLToken, rlt_cfg: RLTConfig, setting: str,
